@@ -1,0 +1,62 @@
+"""From a cycle's Sample to the State a controller sees.
+
+Two peers: `TruthEstimation` hands the simulated plant's true state through
+(the paper's idealised full-state feedback); `SensorEstimation` works from
+what real sensors give: encoder position (velocity and acceleration come
+from the differentiator of `controllers.estimator`) and chamber pressures
+(held over a missing frame; the staleness check trips on long gaps).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+from controllers.estimator import PositionDifferentiator
+from controllers.types import State
+from rig.rig_io import Sample
+
+
+class StateEstimation(Protocol):
+    needs_pressures: bool
+
+    def observe(self, t: float, sample: Sample) -> None:
+        """Take a sample before tracking starts (warms the filters up)."""
+        ...
+
+    def estimate(self, t: float, sample: Sample) -> State: ...
+
+
+class TruthEstimation:
+    needs_pressures = True
+
+    def observe(self, t: float, sample: Sample) -> None:
+        pass
+
+    def estimate(self, t: float, sample: Sample) -> State:
+        return State(
+            sample.true_position_m, sample.true_velocity_mps,
+            sample.pressure_a_pa, sample.pressure_b_pa, sample.true_acceleration_mps2,
+        )
+
+
+class SensorEstimation:
+    def __init__(self, differentiator: PositionDifferentiator, needs_pressures: bool = True) -> None:
+        self.differentiator = differentiator
+        self.needs_pressures = needs_pressures
+        self._pa = math.nan
+        self._pb = math.nan
+        self._started = False
+
+    def observe(self, t: float, sample: Sample) -> None:
+        self.estimate(t, sample)
+
+    def estimate(self, t: float, sample: Sample) -> State:
+        if sample.fresh_pressure:
+            self._pa, self._pb = sample.pressure_a_pa, sample.pressure_b_pa
+        position = sample.position_m if sample.fresh_position else math.nan
+        if not self._started and not math.isnan(position):
+            self.differentiator.reset(position)
+            self._started = True
+        x1, x2, a = self.differentiator.update(t, position)
+        return State(x1, x2, self._pa, self._pb, a)

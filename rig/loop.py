@@ -1,0 +1,285 @@
+"""The control loop: one cycle as DESIGN.md draws it, for every mode.
+
+    1 trigger (SYNC)  2 collect  3 estimate  4 control  5 safety  6 send  7 log
+
+`rig simulate` runs it with a SimulatedClock and the in-process plant,
+`rig run` with the WallClock and the CAN devices; nothing here knows which.
+Deadlines are absolute: a late wake-up is recorded and the missed deadlines
+are skipped (hold, never burst).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol, Sequence
+
+from controllers.types import Command, Controller, Reference, State, Trajectory
+from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopState, LoopStats
+from rig.clock import Clock
+from rig.estimation import StateEstimation
+from rig.rig_io import RigIO, RigIOError, Sample
+from rig.safety import SafetySupervisor
+
+
+class CycleSink(Protocol):
+    """Where records go: the MCAP writer (or a memory buffer)."""
+
+    def write_cycle(self, record: CycleRecord, frames: Sequence[CanFrame] = ()) -> None: ...
+
+    def write_event(self, event: Event) -> None: ...
+
+    def write_stats(self, stats: LoopStats) -> None: ...
+
+    @property
+    def failed(self) -> str | None: ...
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    period_s: float
+    duration_s: float
+    sensor_wait_s: float
+    overrun_trip_after: int = 0        # consecutive overruns that trip; 0 = only count
+    arm_fresh_cycles: int = 3          # fresh sensor cycles required before the valve is commanded
+    arm_timeout_s: float = 2.0
+    stats_every_s: float = 1.0
+
+
+@dataclass
+class LoopResult:
+    records: list[CycleRecord]
+    events: list[Event]
+    trip: str | None
+    final_state: LoopState
+    cycles: int
+    overruns: int
+    wall_s: float
+
+
+class StopRequest:
+    """Set from a signal handler or an e-stop source; the loop polls it once per cycle."""
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+
+    def request(self, reason: str) -> None:
+        if self.reason is None:   # the first reason wins; a second Ctrl-C changes nothing
+            self.reason = reason
+
+
+class RigLoop:
+    def __init__(
+        self,
+        io: RigIO,
+        clock: Clock,
+        controller: Controller,
+        trajectory: Trajectory,
+        estimation: StateEstimation,
+        safety: SafetySupervisor,
+        settings: LoopSettings,
+        sink: CycleSink | None = None,
+        stop: StopRequest | None = None,
+        on_event: Callable[[Event], None] | None = None,
+        on_progress: Callable[[CycleRecord], None] | None = None,
+        keep_records: bool = True,
+    ) -> None:
+        self.io = io
+        self.clock = clock
+        self.controller = controller
+        self.trajectory = trajectory
+        self.estimation = estimation
+        self.safety = safety
+        self.settings = settings
+        self.sink = sink
+        self.stop = stop or StopRequest()
+        self.on_event = on_event
+        self.on_progress = on_progress
+        self.keep_records = keep_records
+        self.records: list[CycleRecord] = []
+        self.events: list[Event] = []
+        self.state = LoopState.CONFIGURE
+        self._t0 = 0.0
+        self._overruns = 0
+
+    # ------------------------------------------------------------------ public
+
+    def run(self) -> LoopResult:
+        wall_start = time.perf_counter()
+        trip = self._refuse_before_start()
+        cycle = 0
+        if trip is None:
+            try:
+                self._t0 = self.clock.now()
+                self.io.configure(self._t0)
+                self._set_state(LoopState.ARM, "devices found")
+                cycle = self._arm()
+                self._set_state(LoopState.RUN, "sensors fresh, tracking starts")
+                trip = self._run_cycles(cycle)
+            except RigIOError as exc:
+                trip = f"devices: {exc}"
+            except Exception as exc:  # a bug of ours must still leave the valve safe
+                self.io.make_safe()
+                self._event(EventLevel.ERROR, "trip.internal", f"internal error: {exc!r}")
+                raise
+        if trip is not None:
+            self.io.make_safe()
+            self._set_state(LoopState.FAULT, trip, kind="trip", level=EventLevel.ERROR)
+        else:
+            self.io.make_safe()
+            self._set_state(LoopState.STOP, "trajectory complete")
+        return LoopResult(
+            records=self.records, events=self.events, trip=trip, final_state=self.state,
+            cycles=len(self.records), overruns=self._overruns, wall_s=time.perf_counter() - wall_start,
+        )
+
+    # --------------------------------------------------------------- states
+
+    def _refuse_before_start(self) -> str | None:
+        reason = self.safety.refuse_trajectory(self.trajectory)
+        return f"refused before start: {reason}" if reason else None
+
+    def _arm(self) -> int:
+        """Enable the valves at their safe setpoint and wait for fresh sensors: never command blind."""
+        period = self.settings.period_s
+        self.io.arm(self.clock.now())
+        fresh = 0
+        cycle = 0
+        deadline = self.clock.now()
+        give_up = deadline + self.settings.arm_timeout_s
+        while fresh < self.settings.arm_fresh_cycles:
+            if self.stop.reason:
+                raise RigIOError(f"stopped while arming: {self.stop.reason}")
+            self.clock.wait_until(deadline)
+            self.io.trigger(cycle, deadline)
+            sample = self.io.collect(cycle, deadline + self.settings.sensor_wait_s)
+            fresh = fresh + 1 if sample.fresh_position and self._pressures_fresh(sample) else 0
+            self.estimation.observe(deadline - self._t0, sample)
+            cycle += 1
+            deadline += period
+            if deadline > give_up:
+                raise RigIOError(
+                    f"sensors not fresh within {self.settings.arm_timeout_s:g} s of arming "
+                    f"(last: encoder {'fresh' if sample.fresh_position else 'missing'}, "
+                    f"pressure {'fresh' if sample.fresh_pressure else 'missing'})"
+                )
+        return cycle
+
+    def _pressures_fresh(self, sample: Sample) -> bool:
+        return sample.fresh_pressure or not self.estimation.needs_pressures
+
+    # --------------------------------------------------------------- cycles
+
+    def _run_cycles(self, first_cycle: int) -> str | None:
+        settings = self.settings
+        period = settings.period_s
+        n_cycles = int(round(settings.duration_s / period)) + 1
+        clock, io, sink = self.clock, self.io, self.sink
+        start = clock.now()
+        consecutive_overruns = 0
+        self.controller.reset()
+        self.safety.reset()
+        k = 0
+        while k < n_cycles:
+            deadline = start + k * period
+            woke = clock.wait_until(deadline)
+            lateness = woke - deadline
+            if lateness >= period:
+                # Woken a whole period late (VM stall): skip to the current slot, don't burst.
+                skipped = int(lateness // period)
+                self._overruns += skipped
+                self._event(EventLevel.WARNING, "overrun.skip", f"woke {lateness * 1e3:.2f} ms late: skipped {skipped} cycle(s)")
+                k += skipped
+                deadline = start + k * period
+                lateness = woke - deadline
+                if k >= n_cycles:
+                    break
+            t = k * period
+            record, frames, trip = self._cycle(first_cycle + k, t, deadline, lateness)
+            compute = clock.now() - woke
+            record.compute_s = compute
+            overrun = woke + compute > deadline + period
+            if overrun:
+                self._overruns += 1
+                consecutive_overruns += 1
+                record.overrun = True
+            else:
+                consecutive_overruns = 0
+            if sink is not None:
+                sink.write_cycle(record, frames)
+            if self.keep_records:
+                self.records.append(record)
+            if self.on_progress is not None:
+                self.on_progress(record)
+            if trip is None and sink is not None and sink.failed:
+                trip = f"log: {sink.failed}"
+            if trip is None and settings.overrun_trip_after and consecutive_overruns >= settings.overrun_trip_after:
+                trip = f"{consecutive_overruns} consecutive overruns (loop.overrun_trip_after = {settings.overrun_trip_after})"
+            if trip is not None:
+                return trip
+            k += 1
+        return None
+
+    def _cycle(self, cycle: int, t: float, deadline: float, lateness: float) -> tuple[CycleRecord, Sequence[CanFrame], str | None]:
+        io = self.io
+        io.trigger(cycle, deadline)                                              # 1
+        sample = io.collect(cycle, deadline + self.settings.sensor_wait_s)        # 2
+        collected = self.clock.now()
+        state = self.estimation.estimate(deadline - self._t0, sample)            # 3
+        reference = self.trajectory.sample(t)
+        command = self.controller.update(t, state, reference)                     # 4
+        trip = (
+            self.stop.reason
+            or io.fault(deadline)
+            or self.safety.check(state, reference, sample.fresh_position, sample.fresh_pressure,
+                                 self.estimation.needs_pressures)
+        )                                                                         # 5
+        if trip is None:
+            sent = self.safety.clamp(command.spool_m)
+            io.send(sent, deadline)                                               # 6
+        else:
+            io.make_safe()
+            sent = tuple(0.0 for _ in command.spool_m)
+        record = _record(cycle, t, reference, state, sample, command, sent, lateness, collected)
+        return record, sample.frames, trip                                        # 7 (by the caller)
+
+    # --------------------------------------------------------------- events
+
+    def _set_state(self, state: LoopState, why: str, kind: str = "state", level: EventLevel = EventLevel.INFO) -> None:
+        self.state = state
+        self._event(level, kind, f"{state.name}: {why}")
+
+    def _event(self, level: EventLevel, kind: str, message: str) -> None:
+        event = Event(t_s=self.clock.now() - self._t0, level=level, kind=kind, message=message)
+        self.events.append(event)
+        if self.sink is not None:
+            self.sink.write_event(event)
+        if self.on_event is not None:
+            self.on_event(event)
+
+
+def _record(
+    cycle: int, t: float, ref: Reference, state: State, sample: Sample, command: Command,
+    sent: tuple[float, ...], lateness: float, now: float,
+) -> CycleRecord:
+    spool = command.spool_m
+    actual = sample.spool_actual_m
+    two = len(spool) > 1
+    return CycleRecord(
+        cycle=cycle, t_s=t,
+        theta1_m=ref.theta1, theta2_mps=ref.theta2, theta3_mps2=ref.theta3, omega=ref.omega,
+        position_m=state.x1, velocity_mps=state.x2, acceleration_mps2=state.a,
+        pressure_a_pa=state.x3, pressure_b_pa=state.x4, pressure_supply_pa=sample.pressure_supply_pa,
+        true_position_m=sample.true_position_m, true_velocity_mps=sample.true_velocity_mps,
+        command_a_m=spool[0], command_b_m=spool[1] if two else math.nan,
+        sent_a_m=sent[0], sent_b_m=sent[1] if two else math.nan,
+        spool_actual_a_m=actual[0] if actual else math.nan,
+        spool_actual_b_m=actual[1] if len(actual) > 1 else math.nan,
+        breakaway=command.breakaway, correction=command.correction,
+        lateness_s=lateness,
+        age_encoder_s=now - sample.position_time_s,
+        age_pressure_s=now - sample.pressure_time_s,
+        age_valve_s=now - sample.valve_time_s,
+        frames_received=sample.frames_received, frames_missing=sample.frames_missing,
+    )

@@ -1,0 +1,103 @@
+"""Always-on safety: every check returns a one-line trip reason or None.
+
+The supervisor is pure (no I/O): the loop calls it each cycle and, on a trip,
+puts the valves safe itself. Keeping it pure makes every limit testable alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from controllers.types import Reference, State, Trajectory
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyLimits:
+    soft_limits_m: tuple[float, float]
+    braking_mps2: float
+    following_error_m: float
+    stale_cycles: int
+    pressure_range_pa: tuple[float, float]
+    max_spool_m: float
+    # A piston resting on a limit that is also the cylinder's end must not trip on one count of noise.
+    limit_tolerance_m: float = 2.0e-4
+
+
+class SafetySupervisor:
+    def __init__(self, limits: SafetyLimits) -> None:
+        self.limits = limits
+        self._stale_position = 0
+        self._stale_pressure = 0
+
+    def reset(self) -> None:
+        self._stale_position = 0
+        self._stale_pressure = 0
+
+    def refuse_trajectory(self, trajectory: Trajectory, samples: int = 2001) -> str | None:
+        """Check the whole reference against the soft limits before the valve moves."""
+        lo, hi = self.limits.soft_limits_m
+        duration = trajectory.duration_s
+        for i in range(samples):
+            theta = trajectory.sample(duration * i / (samples - 1)).theta1
+            if theta < lo or theta > hi:
+                return (
+                    f"trajectory reaches {theta:+.4f} m at t = {duration * i / (samples - 1):.3f} s, "
+                    f"outside safety.soft_limits_m [{lo:g}, {hi:g}]"
+                )
+        return None
+
+    def check(
+        self, state: State, reference: Reference, fresh_position: bool, fresh_pressure: bool,
+        pressures_measured: bool,
+    ) -> str | None:
+        return (
+            self._check_staleness(fresh_position, fresh_pressure, pressures_measured)
+            or self._check_position(state)
+            or self._check_following(state, reference)
+            or (self._check_pressure(state) if pressures_measured else None)
+        )
+
+    def clamp(self, spool_m: tuple[float, ...]) -> tuple[float, ...]:
+        limit = self.limits.max_spool_m
+        return tuple(min(limit, max(-limit, u)) if u == u else 0.0 for u in spool_m)
+
+    def _check_staleness(self, fresh_position: bool, fresh_pressure: bool, pressures_measured: bool) -> str | None:
+        self._stale_position = 0 if fresh_position else self._stale_position + 1
+        self._stale_pressure = 0 if fresh_pressure or not pressures_measured else self._stale_pressure + 1
+        n = self.limits.stale_cycles
+        if self._stale_position >= n:
+            return f"sensor stale: no fresh encoder frame for {self._stale_position} cycles"
+        if self._stale_pressure >= n:
+            return f"sensor stale: no fresh pressure frame for {self._stale_pressure} cycles"
+        return None
+
+    def _check_position(self, state: State) -> str | None:
+        lo, hi = self.limits.soft_limits_m
+        tol = self.limits.limit_tolerance_m
+        x, v = state.x1, state.x2
+        if math.isnan(x):
+            return None
+        stop_at = x + v * abs(v) / (2.0 * self.limits.braking_mps2) if not math.isnan(v) else x
+        if stop_at < lo - tol or stop_at > hi + tol:
+            return (
+                f"soft limit: position {x:+.4f} m at {v:+.3f} m/s would stop at {stop_at:+.4f} m, "
+                f"outside [{lo:g}, {hi:g}]"
+            )
+        return None
+
+    def _check_following(self, state: State, reference: Reference) -> str | None:
+        error = state.x1 - reference.theta1
+        if abs(error) > self.limits.following_error_m:
+            return (
+                f"following error {error * 1e3:+.1f} mm exceeds safety.following_error_m "
+                f"= {self.limits.following_error_m * 1e3:g} mm"
+            )
+        return None
+
+    def _check_pressure(self, state: State) -> str | None:
+        lo, hi = self.limits.pressure_range_pa
+        for name, p in (("A", state.x3), ("B", state.x4)):
+            if math.isnan(p) or p < lo or p > hi:
+                return f"pressure {name} {p / 1e5:.2f} bar outside safety.pressure_range_pa [{lo / 1e5:g}, {hi / 1e5:g}] bar"
+        return None
