@@ -12,9 +12,16 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
-from controllers.estimator import PositionDifferentiator
 from controllers.types import State
 from rig.rig_io import Sample
+
+
+class PositionDifferentiator(Protocol):
+    """controllers.estimator's differentiators: position samples in, (x, v, a) out."""
+
+    def reset(self, position_m: float) -> None: ...
+
+    def update(self, t_s: float, position_m: float) -> tuple[float, float, float]: ...
 
 
 class StateEstimation(Protocol):

@@ -1,0 +1,86 @@
+"""Config: every user mistake stops with one line naming the key."""
+
+from pathlib import Path
+
+import pytest
+
+from rig.config import ConfigError, config_to_yaml, load_config
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def error_of(overrides: list[str], path: Path | None = None) -> str:
+    with pytest.raises(ConfigError) as info:
+        load_config(path, overrides)
+    message = str(info.value)
+    assert "\n" not in message
+    return message
+
+
+def test_paper_config_loads_with_the_paper_values() -> None:
+    config = load_config(CONFIGS / "paper.yaml")
+    assert config.plant.mass_kg == 10.0
+    assert config.plant.bore_m == 0.032
+    assert config.controller.name == "eq16"
+    assert config.controller.poles == [-15, -15, -15]
+    assert config.trajectory.kind == "cosine"
+    assert config.loop.period_s == 0.001
+
+
+def test_overrides_reach_nested_keys() -> None:
+    config = load_config(CONFIGS / "paper.yaml", ["controller.name=fl19", "plant.friction.coulomb_n=20"])
+    assert config.controller.name == "fl19"
+    assert config.plant.friction.coulomb_n == 20.0
+
+
+@pytest.mark.parametrize(
+    ("override", "key", "why"),
+    [
+        ("plant.mass=3", "plant.mass", "unknown key (did you mean plant.mass_kg?)"),
+        ("plant.friction.coulom_n=3", "plant.friction.coulom_n", "did you mean plant.friction.coulomb_n"),
+        ("plant.mass_kg=-1", "plant.mass_kg", "greater than 0"),
+        ("plant.mass_kg=10kg", "plant.mass_kg", "plain number"),
+        ("plant.stroke_m=abc", "plant.stroke_m", "valid number"),
+        ("safety.soft_limits_m=[-0.6,0.4]", "safety.soft_limits_m", "outside the cylinder"),
+        ("controller.poles=[-1,2,-3]", "controller.poles", "negative"),
+        ("plant.supply_pa=0.5e5", "plant.supply_pa", "exceed exhaust_pa"),
+        ("emulator.plant.mass_kg=0", "emulator.plant.mass_kg", "greater than 0"),
+        ("emulator.plant.colour=red", "emulator.plant.colour", "unknown key"),
+        ("trajectory.kind=spiral", "trajectory.kind", "'cosine'"),
+    ],
+)
+def test_bad_values_name_the_key(override: str, key: str, why: str) -> None:
+    message = error_of([override])
+    assert message.startswith(f"{key}:"), message
+    assert why in message
+
+
+def test_override_without_equals_is_refused() -> None:
+    assert "KEY=VALUE" in error_of(["controller.name"])
+
+
+def test_missing_file_and_bad_yaml(tmp_path: Path) -> None:
+    assert "cannot read" in error_of([], tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("plant: [unclosed\n")
+    assert "not valid YAML" in error_of([], bad)
+
+
+def test_true_plant_takes_emulator_overrides() -> None:
+    config = load_config(CONFIGS / "paper.yaml", ["emulator.plant.friction.static_n=45", "emulator.plant.mass_kg=12"])
+    true = config.true_plant()
+    assert true.friction.static_n == 45 and true.mass_kg == 12
+    assert config.plant.friction.static_n == 0 and config.plant.mass_kg == 10
+
+
+def test_resolved_yaml_round_trips(tmp_path: Path) -> None:
+    config = load_config(CONFIGS / "paper.yaml", ["controller.name=eq19"])
+    out = tmp_path / "resolved.yaml"
+    out.write_text(config_to_yaml(config))
+    assert load_config(out) == config
+
+
+def test_can_section_passes_python_can_keywords_through() -> None:
+    config = load_config(None, ["can.interface=virtual", "can.channel=rig", "can.receive_own_messages=true"])
+    kwargs = config.can.bus_kwargs()
+    assert kwargs == {"interface": "virtual", "channel": "rig", "bitrate": 1_000_000, "receive_own_messages": True}

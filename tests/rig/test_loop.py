@@ -1,0 +1,112 @@
+"""The loop with fake devices: states, trips, timing records, never a blind command."""
+
+from __future__ import annotations
+
+import pytest
+
+from logs.record import LoopState
+from rig.clock import SimulatedClock
+from rig.estimation import TruthEstimation
+from rig.loop import LoopSettings, RigLoop, StopRequest
+from rig.safety import SafetyLimits, SafetySupervisor
+from tests.rig.fakes import FakeIO, MemorySink, ProportionalLaw, RampTrajectory
+
+LIMITS = SafetyLimits(
+    soft_limits_m=(-0.5, 0.5), braking_mps2=50.0, following_error_m=0.05, stale_cycles=5,
+    pressure_range_pa=(0.3e5, 8e5), max_spool_m=1e-3,
+)
+
+
+def make_loop(io=None, clock=None, trajectory=None, sink=None, stop=None, overrun_trip_after=0):
+    clock = clock or SimulatedClock()
+    io = io or FakeIO(clock)
+    settings = LoopSettings(period_s=1e-3, duration_s=0.1, sensor_wait_s=5e-4, overrun_trip_after=overrun_trip_after)
+    loop = RigLoop(io, clock, ProportionalLaw(), trajectory or RampTrajectory(), TruthEstimation(),
+                   SafetySupervisor(LIMITS), settings, sink=sink, stop=stop)
+    return loop, io
+
+
+def test_runs_to_completion_and_ends_safe() -> None:
+    sink = MemorySink()
+    loop, io = make_loop(sink=sink)
+    result = loop.run()
+    assert result.trip is None and result.final_state is LoopState.STOP
+    assert result.cycles == 101 and len(sink.cycles) == 101
+    assert io.safe_calls >= 1 and io.log[-1][0] == "safe"
+    assert [e.message.split(":")[0] for e in sink.events] == ["ARM", "RUN", "STOP"]
+    assert sink.cycles[-1].t_s == pytest.approx(0.1)
+
+
+def test_no_command_before_arming_and_fresh_sensors() -> None:
+    clock = SimulatedClock()
+    io = FakeIO(clock)
+    loop, _ = make_loop(io=io, clock=clock)
+    loop.run()
+    kinds = [kind for kind, _ in io.log]
+    assert kinds.index("arm") < kinds.index("send")
+
+
+def test_stale_encoder_trips_within_the_staleness_limit() -> None:
+    clock = SimulatedClock()
+    io = FakeIO(clock, stale_after_cycle=40)
+    loop, _ = make_loop(io=io, clock=clock)
+    result = loop.run()
+    assert result.final_state is LoopState.FAULT
+    assert "no fresh encoder frame" in result.trip
+    stale_cycles = [r for r in result.records if r.frames_missing]
+    assert len(stale_cycles) == LIMITS.stale_cycles
+    assert io.log[-1][0] == "safe"
+
+
+def test_device_fault_and_stop_request_trip() -> None:
+    clock = SimulatedClock()
+    result = make_loop(io=FakeIO(clock, fault_at_cycle=20), clock=clock)[0].run()
+    assert result.trip == "valve EMCY 0x5000"
+    stop = StopRequest()
+    stop.request("e-stop: SIGINT")
+    stop.request("e-stop: SIGINT again")     # a second Ctrl-C changes nothing
+    result = make_loop(stop=stop)[0].run()
+    assert result.final_state is LoopState.FAULT and "SIGINT" in result.trip
+
+
+def test_trajectory_beyond_soft_limits_is_refused_before_start() -> None:
+    loop, io = make_loop(trajectory=RampTrajectory(duration_s=1.0, speed_mps=1.0))
+    result = loop.run()
+    assert result.trip.startswith("refused before start")
+    assert not any(kind == "send" for kind, _ in io.log)
+
+
+def test_log_failure_trips_cleanly() -> None:
+    sink = MemorySink(fail_after=30)
+    result = make_loop(sink=sink)[0].run()
+    assert "No space left" in result.trip and result.cycles == 30
+
+
+class StallingClock(SimulatedClock):
+    """Wakes 3.5 ms late once, as a stalled VM would."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.stalled = False
+
+    def wait_until(self, deadline_s: float) -> float:
+        woke = super().wait_until(deadline_s)
+        if not self.stalled and deadline_s > 0.05:
+            self.stalled = True
+            self._t = deadline_s + 3.5e-3
+            return self._t
+        return woke
+
+
+def test_late_wakeup_skips_missed_cycles_instead_of_bursting() -> None:
+    clock = StallingClock()
+    sink = MemorySink()
+    loop, _ = make_loop(clock=clock, sink=sink)
+    result = loop.run()
+    cycles = [r.cycle for r in result.records]
+    gaps = [b - a for a, b in zip(cycles, cycles[1:])]
+    assert max(gaps) == 4 and gaps.count(4) == 1
+    assert result.overruns >= 3
+    assert any(e.kind == "overrun.skip" for e in sink.events)
+    late = [r for r in result.records if r.lateness_s > 0]
+    assert len(late) == 1 and late[0].lateness_s == pytest.approx(0.5e-3)
