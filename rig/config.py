@@ -124,7 +124,7 @@ class Emulator(_Section):
     plant: dict[str, Any] = Field(default_factory=dict)
     sensors: Sensors = Sensors()
     faults: Faults = Faults()
-    substep_s: float = Field(1.0e-4, gt=0)
+    substep_s: float = Field(2.5e-4, gt=0)
     heartbeat_timeout_s: float = Field(0.3, gt=0)   # the valve's consumer timeout for the rig's heartbeat
 
 
@@ -242,7 +242,7 @@ class Logging(_Section):
 
 class Simulate(_Section):
     sensors: Literal["ideal", "modelled"] = "ideal"
-    substep_s: float = Field(1.0e-4, gt=0)
+    substep_s: float = Field(2.5e-4, gt=0)
 
 
 class RigConfig(_Section):
