@@ -132,11 +132,22 @@ class Emulator(_Section):
 
 
 class Pid(_Section):
-    kp: float = Field(0.05, ge=0)          # m of spool per m of error
-    ki: float = Field(0.0, ge=0)
-    kd: float = Field(0.0, ge=0)
-    kv: float = Field(0.0, ge=0)           # velocity feed-forward
+    """PID/PVA baseline gains in spool metres per unit (defaults tuned on the paper's cosine)."""
+
+    kp: float = Field(0.006, ge=0)         # m of spool per m of error
+    ki: float = Field(0.005, ge=0)
+    kd: float = Field(1.0e-3, ge=0)
+    kv: float = Field(4.5e-4, ge=0)        # velocity feed-forward
     ka: float = Field(0.0, ge=0)           # acceleration feed-forward
+    integral_limit_m: float = Field(3.0e-4, ge=0)
+
+
+class Estimator(_Section):
+    """Velocity and acceleration from encoder position (used whenever sensors are real or modelled)."""
+
+    kind: Literal["observer", "polyfit"] = "observer"
+    bandwidth_rad_s: float = Field(150.0, gt=0)
+    window: int = Field(31, ge=4)
 
 
 class Controller(_Section):
@@ -148,6 +159,7 @@ class Controller(_Section):
     mu: float = Field(0.75, gt=0, lt=1.5)
     eta: float = Field(0.70, gt=0, lt=1.5)
     q: float = Field(10.0, gt=0)
+    pb_set_pa: float = Field(3.5e5, ge=0)      # two-valve laws: chamber B pressure to hold (0 = the paper's V2 = 0)
     pid: Pid = Pid()
 
     @model_validator(mode="after")
@@ -249,6 +261,7 @@ class RigConfig(_Section):
     plant: Plant = Plant()
     emulator: Emulator = Emulator()
     controller: Controller = Controller()
+    estimator: Estimator = Estimator()
     trajectory: Trajectory = Trajectory()
     loop: Loop = Loop()
     safety: Safety = Safety()

@@ -241,7 +241,8 @@ class RigLoop:
         else:
             io.make_safe()
             sent = tuple(0.0 for _ in command.spool_m)
-        record = _record(cycle, t, reference, state, sample, command, sent, lateness, collected)
+        requested = getattr(self.controller, "requested_spool_m", command.spool_m)
+        record = _record(cycle, t, reference, state, sample, requested, command, sent, lateness, collected)
         return record, sample.frames, trip                                        # 7 (by the caller)
 
     # --------------------------------------------------------------- events
@@ -260,10 +261,10 @@ class RigLoop:
 
 
 def _record(
-    cycle: int, t: float, ref: Reference, state: State, sample: Sample, command: Command,
-    sent: tuple[float, ...], lateness: float, now: float,
+    cycle: int, t: float, ref: Reference, state: State, sample: Sample, requested: tuple[float, ...],
+    command: Command, sent: tuple[float, ...], lateness: float, now: float,
 ) -> CycleRecord:
-    spool = command.spool_m
+    spool = requested
     actual = sample.spool_actual_m
     two = len(spool) > 1
     return CycleRecord(

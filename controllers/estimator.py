@@ -1,0 +1,159 @@
+"""Velocity and acceleration from a quantised position (encoder counts in metres).
+
+Two estimators with one API, `update(t_s, position_m) -> (position, velocity,
+acceleration)` and `reset(position_m)`; `position_m=None` (or NaN) marks a
+missing or stale sample and only predicts. The first sample after construction
+or reset() without a position initialises the position (velocity and
+acceleration start at zero).
+
+- TrackingObserver (default): a 3rd-order constant-acceleration observer
+  (an alpha-beta-gamma filter) whose error dynamics have a triple discrete pole
+  at exp(-bandwidth T); O(1), a few floating-point operations per sample.
+- SlidingPolyFit: least-squares quadratic over the last `window` samples,
+  evaluated at the newest one (Savitzky-Golay-like); no phase lag on a
+  quadratic, noisier, O(window) per sample.
+The choice between them and the default bandwidth were made by measurement
+(tests/controllers/test_estimator.py, bench/controllers.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+ESTIMATOR_KINDS = ("observer", "polyfit")
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorParams:
+    """kind: observer | polyfit; sample_period_s: nominal T; bandwidth_rad_s (observer); window (polyfit)."""
+
+    kind: str = "observer"
+    sample_period_s: float = 1e-3
+    bandwidth_rad_s: float = 150.0
+    window: int = 31
+
+    def __post_init__(self) -> None:
+        if self.kind not in ESTIMATOR_KINDS:
+            raise ValueError(f"unknown estimator {self.kind!r}; valid: {', '.join(ESTIMATOR_KINDS)}")
+        if not (self.sample_period_s > 0.0 and math.isfinite(self.sample_period_s)):
+            raise ValueError(f"sample_period_s must be positive, got {self.sample_period_s}")
+        if not (self.bandwidth_rad_s > 0.0 and self.bandwidth_rad_s * self.sample_period_s < 1.0):
+            raise ValueError(
+                f"bandwidth_rad_s must be in (0, 1/T) = (0, {1.0 / self.sample_period_s:.0f}), got {self.bandwidth_rad_s}")
+        if self.window < 4:
+            raise ValueError(f"window must be at least 4 samples for a quadratic fit, got {self.window}")
+
+
+def _is_missing(position: float | None) -> bool:
+    return position is None or position != position
+
+
+class TrackingObserver:
+    """Constant-acceleration observer; gains by Ackermann for a triple pole at exp(-bandwidth T)."""
+
+    def __init__(self, params: EstimatorParams = EstimatorParams()) -> None:
+        self.params = params
+        self._l1, self._l2, self._l3 = observer_gains(params.sample_period_s, params.bandwidth_rad_s)
+        self.reset()
+
+    def reset(self, position_m: float | None = None) -> None:
+        self._initialised = not _is_missing(position_m)
+        self._p = float(position_m) if self._initialised else 0.0
+        self._v = 0.0
+        self._a = 0.0
+        self._t: float | None = None
+
+    def update(self, t_s: float, position_m: float | None) -> tuple[float, float, float]:
+        if not self._initialised:
+            if _is_missing(position_m):
+                return self._p, self._v, self._a
+            self._p, self._t, self._initialised = float(position_m), t_s, True
+            return self._p, self._v, self._a
+        if self._t is not None:
+            dt = t_s - self._t
+            if dt > 0.0:  # predict to t (a non-increasing t only corrects)
+                self._p += (self._v + 0.5 * self._a * dt) * dt
+                self._v += self._a * dt
+        if self._t is None or t_s > self._t:
+            self._t = t_s
+        if not _is_missing(position_m):
+            residual = position_m - self._p
+            self._p += self._l1 * residual
+            self._v += self._l2 * residual
+            self._a += self._l3 * residual
+        return self._p, self._v, self._a
+
+
+def observer_gains(sample_period_s: float, bandwidth_rad_s: float) -> tuple[float, float, float]:
+    """L of the update-form observer e+ = (I - L H) F e with all poles at exp(-bandwidth T)."""
+    t = sample_period_s
+    f = np.array([[1.0, t, 0.5 * t * t], [0.0, 1.0, t], [0.0, 0.0, 1.0]])
+    c = np.array([[1.0, 0.0, 0.0]]) @ f  # (I - L H) F = F - L (H F)
+    pole = math.exp(-bandwidth_rad_s * t)
+    identity = np.eye(3)
+    phi = (f - pole * identity) @ (f - pole * identity) @ (f - pole * identity)
+    observability = np.vstack([c, c @ f, c @ f @ f])
+    gains = phi @ np.linalg.solve(observability, np.array([0.0, 0.0, 1.0]))
+    return float(gains[0]), float(gains[1]), float(gains[2])
+
+
+class SlidingPolyFit:
+    """Quadratic least-squares fit over the last `window` samples at spacing T, evaluated at the newest."""
+
+    def __init__(self, params: EstimatorParams = EstimatorParams(kind="polyfit")) -> None:
+        self.params = params
+        n, t = params.window, params.sample_period_s
+        ages = -t * np.arange(n - 1, -1, -1, dtype=float)  # oldest ... newest (age 0)
+        design = np.vstack([np.ones(n), ages, 0.5 * ages**2]).T
+        weights = np.linalg.pinv(design)  # rows: position, velocity, acceleration at age 0
+        self._wp = [float(w) for w in weights[0]]
+        self._wv = [float(w) for w in weights[1]]
+        self._wa = [float(w) for w in weights[2]]
+        self.reset()
+
+    def reset(self, position_m: float | None = None) -> None:
+        self._samples: list[float] = []
+        self._estimate = (0.0, 0.0, 0.0)
+        self._t: float | None = None
+        if not _is_missing(position_m):
+            self._samples = [float(position_m)] * self.params.window
+            self._estimate = (float(position_m), 0.0, 0.0)
+
+    def update(self, t_s: float, position_m: float | None) -> tuple[float, float, float]:
+        n, period = self.params.window, self.params.sample_period_s
+        if not self._samples:
+            if _is_missing(position_m):
+                return self._estimate
+            self._samples = [float(position_m)] * n
+            self._estimate = (float(position_m), 0.0, 0.0)
+            self._t = t_s
+            return self._estimate
+        steps = 1 if self._t is None else max(0, round((t_s - self._t) / period))
+        p, v, a = self._estimate
+        for step in range(1, steps):  # fill skipped slots with the prediction
+            tau = step * period
+            self._push(p + (v + 0.5 * a * tau) * tau)
+        if steps > 0:
+            tau = steps * period
+            self._push(p + (v + 0.5 * a * tau) * tau if _is_missing(position_m) else float(position_m))
+            self._t = t_s if self._t is None else self._t + steps * period
+        elif not _is_missing(position_m):  # same slot again: replace the newest value
+            self._samples[-1] = float(position_m)
+        samples = self._samples
+        self._estimate = (
+            sum(w * y for w, y in zip(self._wp, samples)),
+            sum(w * y for w, y in zip(self._wv, samples)),
+            sum(w * y for w, y in zip(self._wa, samples)),
+        )
+        return self._estimate
+
+    def _push(self, value: float) -> None:
+        del self._samples[0]
+        self._samples.append(value)
+
+
+def build_estimator(params: EstimatorParams = EstimatorParams()) -> TrackingObserver | SlidingPolyFit:
+    return TrackingObserver(params) if params.kind == "observer" else SlidingPolyFit(params)

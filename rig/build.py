@@ -1,0 +1,154 @@
+"""Config sections to the domain objects of the other rooms (the only place that maps them)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from controllers.estimator import EstimatorParams, build_estimator
+from controllers.pid import PidParams
+from controllers.registry import ControllerSettings, build_controller, build_trajectory
+from controllers.types import Controller, CylinderParams, Trajectory, ValveLayout
+from plant_emulator.friction import FrictionParams
+from plant_emulator.model import PlantParams, PlantState
+from plant_emulator.sensors import SensorParams
+from plant_emulator.valve import ValveParams
+from rig import config as cfg
+from rig.config import ConfigError
+from rig.loop import LoopSettings
+from rig.safety import SafetyLimits
+
+
+def cylinder_params(plant: cfg.Plant) -> CylinderParams:
+    """The cylinder as a model knows it (the controller's from plant.*, the truth from true_plant())."""
+    bore_area = math.pi * plant.bore_m**2 / 4
+    rod_area = math.pi * plant.rod_m**2 / 4
+    return CylinderParams(
+        mass_kg=plant.mass_kg,
+        area_a_m2=bore_area,
+        area_b_m2=bore_area - rod_area,
+        stroke_m=plant.stroke_m,
+        dead_length_m=plant.dead_length_m,
+        supply_pa=plant.supply_pa,
+        exhaust_pa=plant.exhaust_pa,
+        temperature_k=plant.temperature_k,
+        discharge_coefficient=plant.discharge_coefficient,
+        heat_ratio=plant.heat_ratio,
+        gas_constant=plant.gas_constant_jpkgk,
+        viscous_nspm=plant.friction.viscous_nspm,
+        port_width_a_m=plant.valve.port_width_m,
+        port_width_b_m=plant.valve.port_width_b_m or plant.valve.port_width_m,
+        max_spool_m=plant.valve.max_spool_m,
+        layout=ValveLayout(plant.valve.layout),
+    )
+
+
+def plant_params(plant: cfg.Plant) -> PlantParams:
+    friction = plant.friction
+    valve = plant.valve
+    return PlantParams(
+        cylinder=cylinder_params(plant),
+        friction=FrictionParams(
+            static_n=friction.static_n,
+            coulomb_n=friction.coulomb_n,
+            static_profile=tuple(map(tuple, friction.static_profile)) if friction.static_profile else None,
+            coulomb_profile=tuple(map(tuple, friction.coulomb_profile)) if friction.coulomb_profile else None,
+        ),
+        valve=ValveParams(
+            time_constant_s=valve.time_constant_s,
+            null_offset_m=valve.null_offset_m,
+            dead_band_m=valve.dead_band_m,
+        ),
+    )
+
+
+def initial_state(plant: cfg.Plant) -> PlantState:
+    init = plant.initial
+    return PlantState(x1=init.position_m, x2=init.velocity_mps, x3=init.pressure_a_pa, x4=init.pressure_b_pa)
+
+
+def sensor_params(sensors: cfg.Sensors) -> SensorParams:
+    return SensorParams(
+        encoder_resolution_m=sensors.encoder_resolution_m,
+        encoder_zero_counts=sensors.encoder_zero_counts,
+        pressure_offset_a_pa=sensors.pressure_offset_pa,
+        pressure_offset_b_pa=sensors.pressure_offset_pa,
+        pressure_offset_supply_pa=sensors.pressure_offset_pa,
+        pressure_noise_a_pa=sensors.pressure_noise_pa,
+        pressure_noise_b_pa=sensors.pressure_noise_pa,
+        pressure_noise_supply_pa=sensors.pressure_noise_pa,
+        seed=sensors.seed,
+    )
+
+
+def controller(config: cfg.RigConfig) -> Controller:
+    c = config.controller
+    settings = ControllerSettings(
+        poles=tuple(c.poles),
+        friction_compensation=c.friction_compensation,
+        kappa=c.kappa,
+        x1max_m=c.x1max_m,
+        mu=c.mu,
+        eta=c.eta,
+        q=c.q,
+        pb_set_pa=c.pb_set_pa,
+        pid=PidParams(**c.pid.model_dump()),
+        estimator=estimator_params(config),
+    )
+    try:
+        return build_controller(c.name, cylinder_params(config.plant), settings)
+    except ValueError as exc:
+        raise ConfigError(f"controller.name: {exc}") from None
+
+
+def estimator_params(config: cfg.RigConfig) -> EstimatorParams:
+    e = config.estimator
+    try:
+        return EstimatorParams(kind=e.kind, sample_period_s=config.loop.period_s,
+                               bandwidth_rad_s=e.bandwidth_rad_s, window=e.window)
+    except ValueError as exc:
+        raise ConfigError(f"estimator: {exc}") from None
+
+
+def differentiator(config: cfg.RigConfig):
+    """The rig's velocity/acceleration estimator from encoder position."""
+    return build_estimator(estimator_params(config))
+
+
+def trajectory(config: cfg.RigConfig) -> Trajectory:
+    t = config.trajectory
+    params: dict[str, Any] = {"duration_s": t.duration_s}
+    viscous_per_mass = config.plant.friction.viscous_nspm / config.plant.mass_kg   # omega of (14), the model's Kf/M
+    if t.kind in ("cosine", "sine"):
+        params.update(amplitude_m=t.amplitude_m, period_s=t.period_s, offset_m=t.offset_m)
+    elif t.kind == "point_to_point":
+        params.update(start_m=t.start_m, end_m=t.end_m)
+    elif t.kind == "segments":
+        params = {"segments": t.segments}
+    try:
+        return build_trajectory(t.kind, viscous_per_mass=viscous_per_mass, **params)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"trajectory: {exc}") from None
+
+
+def safety_limits(config: cfg.RigConfig) -> SafetyLimits:
+    s = config.safety
+    return SafetyLimits(
+        soft_limits_m=tuple(s.soft_limits_m),
+        braking_mps2=s.braking_mps2,
+        following_error_m=s.following_error_m,
+        stale_cycles=s.stale_cycles,
+        pressure_range_pa=tuple(s.pressure_range_pa),
+        max_spool_m=config.plant.valve.max_spool_m,
+    )
+
+
+def loop_settings(config: cfg.RigConfig, trajectory: Trajectory, duration_s: float | None = None) -> LoopSettings:
+    loop = config.loop
+    run_for = duration_s if duration_s is not None else trajectory.duration_s + config.trajectory.hold_s
+    return LoopSettings(
+        period_s=loop.period_s,
+        duration_s=run_for,
+        sensor_wait_s=loop.sensor_wait_s,
+        overrun_trip_after=loop.overrun_trip_after,
+    )

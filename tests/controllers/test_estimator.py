@@ -1,0 +1,73 @@
+"""Estimator accuracy on the paper's cosine quantised to 1 um at 1 kHz (thresholds: READING-scale needs,
+the friction compensation compares accelerations of order 1 m/s^2)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.estimator import EstimatorParams, SlidingPolyFit, TrackingObserver, observer_gains
+
+T, Q = 1e-3, 1e-6
+W = 0.5 * math.pi
+
+
+def _truth(t):
+    return -0.5 * math.cos(W * t), 0.5 * W * math.sin(W * t), 0.5 * W * W * math.cos(W * t)
+
+
+def _quantised(t):
+    return round(_truth(t)[0] / Q) * Q
+
+
+def _errors(estimator, drop_every=0, t_end=4.0):
+    estimator.reset(_quantised(0.0))
+    dv, da = [], []
+    for n in range(int(t_end / T)):
+        t = n * T
+        missing = drop_every and n % drop_every == 0 and n > 0
+        _, v, a = estimator.update(t, None if missing else _quantised(t))
+        if t > 0.3:
+            _, v_true, a_true = _truth(t)
+            dv.append(v - v_true)
+            da.append(a - a_true)
+    return math.sqrt(np.mean(np.square(dv))), math.sqrt(np.mean(np.square(da)))
+
+
+@pytest.mark.parametrize("make", [lambda: TrackingObserver(), lambda: SlidingPolyFit(EstimatorParams(kind="polyfit"))],
+                         ids=["observer", "polyfit"])
+def test_accuracy_with_1um_quantisation(make):
+    rms_v, rms_a = _errors(make())
+    assert rms_v < 1e-3      # 0.1 % of the 0.79 m/s peak
+    assert rms_a < 0.05      # 4 % of the 1.23 m/s^2 peak
+
+
+@pytest.mark.parametrize("make", [lambda: TrackingObserver(), lambda: SlidingPolyFit(EstimatorParams(kind="polyfit"))],
+                         ids=["observer", "polyfit"])
+def test_missing_samples_are_predicted(make):
+    rms_v, rms_a = _errors(make(), drop_every=4)
+    assert rms_v < 2e-3 and rms_a < 0.1
+
+
+def test_first_sample_initialises_and_rest_is_quiet():
+    observer = TrackingObserver()
+    assert observer.update(0.0, None) == (0.0, 0.0, 0.0)
+    assert observer.update(0.001, 0.123) == (0.123, 0.0, 0.0)
+    for n in range(2, 500):  # sitting between two counts, flickering
+        p, v, a = observer.update(n * T, 0.123 + (Q if n % 2 else 0.0))
+    assert abs(p - (0.123 + Q / 2)) < 1e-6 and abs(v) < 1e-3 and abs(a) < 0.5
+
+
+def test_observer_gains_place_a_triple_pole():
+    l1, l2, l3 = observer_gains(T, 150.0)
+    f = np.array([[1, T, T * T / 2], [0, 1, T], [0, 0, 1]])
+    closed = (np.eye(3) - np.outer([l1, l2, l3], [1, 0, 0])) @ f
+    assert np.allclose(np.linalg.eigvals(closed), math.exp(-150.0 * T), atol=2e-4)
+
+
+def test_constant_velocity_after_reset_is_tracked_without_bias():
+    observer = TrackingObserver()
+    observer.reset(0.0)
+    for n in range(1, 1000):
+        p, v, a = observer.update(n * T, round(0.2 * n * T / Q) * Q)
+    assert v == pytest.approx(0.2, abs=2e-4) and abs(a) < 0.05

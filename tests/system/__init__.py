@@ -1,0 +1,1 @@
+"""System tests: the emulator and the rig as separate processes over a real python-can transport."""

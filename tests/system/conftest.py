@@ -1,0 +1,24 @@
+from __future__ import annotations
+
+from typing import Iterator
+
+import pytest
+
+from tests.system.netns import NetNs, NetnsUnavailable, network_namespace, unavailable_reason
+
+
+@pytest.fixture
+def netns() -> Iterator[NetNs]:
+    """A private network namespace (udp_multicast stays inside it); skipped where it cannot be made."""
+    reason = unavailable_reason()
+    if reason:
+        pytest.skip(reason)
+    try:
+        context = network_namespace()
+        ns = context.__enter__()
+    except NetnsUnavailable as error:
+        pytest.skip(str(error))
+    try:
+        yield ns
+    finally:
+        context.__exit__(None, None, None)
