@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-# Run as a script, bench/ itself is sys.path[0]; its bench/logging.py would shadow the stdlib.
+# Run as a script, bench/ itself is sys.path[0]; its bench/log_writer.py would shadow the stdlib.
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 

@@ -75,7 +75,7 @@ def main() -> None:
     extra = [f"simulate.substep_s={args.substep}"] if args.substep else []
     print(f"rig simulate, 1 kHz control, 2 s simulated, median of {args.runs} runs after a warm-up\n")
     header = (f"{'case':24s} {'wall ms':>8s} {'p90 ms':>7s} {'x real time':>11s} {'max err mm':>10s} "
-              f"{'rms mm':>7s} {'vs LSODA mm':>11s}")
+              f"{'rms mm':>7s} {'vs LSODA um':>11s}")
     print(header)
     print("-" * len(header))
     for name, overrides, compare in CASES:
@@ -93,7 +93,7 @@ def main() -> None:
         if compare:
             reference = reference_positions(overrides)
             n = min(len(reference), len(positions))
-            diff = f"{np.max(np.abs(reference[:n] - positions[:n])) * 1e3:.4f}"
+            diff = f"{np.max(np.abs(reference[:n] - positions[:n])) * 1e6:.3f}"
         print(f"{name:24s} {wall * 1e3:8.1f} {p90 * 1e3:7.1f} {summary['simulated_s'] / wall:11.0f} "
               f"{summary['max_abs_error_m'] * 1e3:10.2f} {summary['rms_error_m'] * 1e3:7.2f} {diff:>11s}")
 

@@ -117,6 +117,7 @@ class Faults(_Section):
     noisy_pressure_pa: float = Field(0.0, ge=0)
     stuck_valve_after_s: float | None = Field(None, ge=0)
     heartbeat_silence_after_s: float | None = Field(None, ge=0)
+    seed: int = 0                                  # the drop and extra-noise draws (reproducible runs)
 
 
 class Emulator(_Section):
@@ -126,6 +127,9 @@ class Emulator(_Section):
     faults: Faults = Faults()
     substep_s: float = Field(2.5e-4, gt=0)
     heartbeat_timeout_s: float = Field(0.3, gt=0)   # the valve's consumer timeout for the rig's heartbeat
+    # CANopen devices boot into pre-operational and wait for NMT start; true = self-starting devices.
+    start_operational: bool = False
+    idle_step_s: float = Field(1.0e-3, gt=0)        # real time: advance the model at least this often
 
 
 # ---------------------------------------------------------------- controller
@@ -221,7 +225,7 @@ class Safety(_Section):
 class Nodes(_Section):
     rig: int = Field(0x01, ge=1, le=127)
     encoder: int = Field(0x10, ge=1, le=127)
-    pressure: int = Field(0x20, ge=1, le=127)
+    pressures: int = Field(0x20, ge=1, le=127)
     valve_a: int = Field(0x30, ge=1, le=127)
     valve_b: int = Field(0x31, ge=1, le=127)
 

@@ -17,7 +17,7 @@ from typing import Callable, Protocol, Sequence
 
 from controllers.types import Command, Controller, Reference, State, Trajectory
 from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopState, LoopStats
-from rig.clock import Clock
+from rig.clock import Clock, SimulatedClock
 from rig.estimation import StateEstimation
 from rig.rig_io import RigIO, RigIOError, Sample
 from rig.safety import SafetySupervisor
@@ -176,6 +176,8 @@ class RigLoop:
         period = settings.period_s
         n_cycles = int(round(settings.duration_s / period)) + 1
         clock, io, sink = self.clock, self.io, self.sink
+        perf = time.perf_counter
+        simulated = isinstance(clock, SimulatedClock)
         start = clock.now()
         consecutive_overruns = 0
         self.controller.reset()
@@ -196,10 +198,12 @@ class RigLoop:
                 if k >= n_cycles:
                     break
             t = k * period
+            started = perf()
             record, frames, trip = self._cycle(first_cycle + k, t, deadline, lateness)
-            compute = clock.now() - woke
+            # CPU time of the cycle's work, measured on the wall even when the loop's clock is simulated.
+            compute = perf() - started
             record.compute_s = compute
-            overrun = woke + compute > deadline + period
+            overrun = clock.now() + (compute if simulated else 0.0) > deadline + period
             if overrun:
                 self._overruns += 1
                 consecutive_overruns += 1

@@ -60,7 +60,10 @@ def simulate(config: RigConfig, log_path: str | Path | None = None, write_log: b
 
 def simulated_rig(config: RigConfig) -> SimulatedRig:
     true_plant = config.true_plant()
-    plant = Plant(build.plant_params(true_plant), build.initial_state(true_plant), substep_s=config.simulate.substep_s)
+    params, initial = build.plant_params(true_plant), build.initial_state(true_plant)
+    # A throwaway step loads numba's compiled integrator now, not inside the timed run.
+    Plant(params, initial, substep_s=config.simulate.substep_s).advance(config.loop.period_s, (0.0,) * params.valve_count)
+    plant = Plant(params, initial, substep_s=config.simulate.substep_s)
     sensors = None
     if config.simulate.sensors == "modelled":
         sensors = SensorModel(build.sensor_params(config.emulator.sensors))
@@ -74,6 +77,11 @@ def simulated_rig(config: RigConfig) -> SimulatedRig:
 def estimation_for(config: RigConfig) -> StateEstimation:
     if config.simulate.sensors == "ideal":
         return TruthEstimation()
+    return estimation_for_sensors(config)
+
+
+def estimation_for_sensors(config: RigConfig) -> StateEstimation:
+    """What real (or modelled) sensors allow: velocity and acceleration from the encoder."""
     return SensorEstimation(build.differentiator(config))
 
 
@@ -99,6 +107,6 @@ def summarize_run(records: Sequence[CycleRecord], events: Sequence[Event], confi
 
 
 def _write_log(config: RigConfig, result: LoopResult, log_path: str | Path | None) -> Path:
-    from rig.logging_setup import write_simulation_log
+    from rig.run_log import write_simulation_log
 
     return write_simulation_log(config, result, log_path)

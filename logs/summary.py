@@ -1,0 +1,170 @@
+"""The figures of a run, shared by `rig simulate --json`, `rig run --json` and `rig report`.
+
+Every key is always present; a figure that cannot be computed (no cycles, no
+truth, no bus-load statistics) is None, so the JSON stays valid.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable, Mapping
+
+import numpy as np
+
+from logs.record import Event, LoopStats
+
+# A cylinder counts as stuck while it moves slower than this although the
+# reference asks for more than this (stick-slip, a valve dead band, friction).
+STUCK_SPEED_MPS = 1e-3
+# |sent| at or above this fraction of the maximum spool travel counts as saturated.
+SATURATION_FRACTION = 0.999
+
+SUMMARY_KEYS = (
+    "cycles",
+    "simulated_s",
+    "max_abs_error_m",
+    "rms_error_m",
+    "max_abs_velocity_error_mps",
+    "stuck_time_s",
+    "valve_saturated_fraction",
+    "lateness_p50_s",
+    "lateness_p99_s",
+    "lateness_p999_s",
+    "lateness_max_s",
+    "compute_p50_s",
+    "compute_p99_s",
+    "overruns",
+    "frames_lost",
+    "bus_load",
+    "trips",
+)
+
+
+def _column(cycles: Mapping[str, np.ndarray], name: str, n: int) -> np.ndarray:
+    if name in cycles:
+        return np.asarray(cycles[name], dtype=np.float64)
+    return np.full(n, np.nan)
+
+
+def _prefer_truth(truth: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    """Per cycle: the plant's true value where known (simulation), else the measured one."""
+    return np.where(np.isnan(truth), measured, truth)
+
+
+def _finite_or_none(value: float) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+def _nan_stat(values: np.ndarray, fn) -> float | None:
+    finite = values[np.isfinite(values)]
+    return _finite_or_none(fn(finite)) if finite.size else None
+
+
+def _cycle_durations(t_s: np.ndarray) -> np.ndarray:
+    """Time each cycle stands for: the step to the next cycle, the last one gets the median step."""
+    if t_s.size < 2:
+        return np.zeros_like(t_s)
+    steps = np.diff(t_s)
+    return np.append(steps, np.median(steps))
+
+
+def summarize(
+    cycles: Mapping[str, np.ndarray],
+    max_spool_m: float | None,
+    events: Iterable[Event] = (),
+    stats: Iterable[LoopStats] = (),
+) -> dict:
+    """The run's figures from its per-cycle columns (e.g. Run.cycles), events and loop statistics.
+
+    error = position - theta1 with the true position where not nan, else the
+    measured one (velocity likewise); `stuck_time_s` sums the cycle durations
+    where |velocity| < 1 mm/s while |theta2| > 1 mm/s; `valve_saturated_fraction`
+    counts cycles with max(|sent_a|, |sent_b|) >= 0.999 max_spool_m (None when
+    max_spool_m is unknown).
+    """
+    if "t_s" not in cycles:
+        raise ValueError("summarize needs the per-cycle column 't_s'")
+    t_s = np.asarray(cycles["t_s"], dtype=np.float64)
+    n = int(t_s.size)
+    col = lambda name: _column(cycles, name, n)  # noqa: E731
+
+    position = _prefer_truth(col("true_position_m"), col("position_m"))
+    velocity = _prefer_truth(col("true_velocity_mps"), col("velocity_mps"))
+    error = position - col("theta1_m")
+    velocity_error = velocity - col("theta2_mps")
+
+    stuck = (np.abs(velocity) < STUCK_SPEED_MPS) & (np.abs(col("theta2_mps")) > STUCK_SPEED_MPS)
+    stuck_time = float(np.sum(_cycle_durations(t_s)[stuck])) if n else 0.0
+
+    saturated: float | None = None
+    if max_spool_m is not None and max_spool_m > 0 and n:
+        sent = np.fmax(np.abs(col("sent_a_m")), np.abs(col("sent_b_m")))  # fmax ignores a nan valve
+        saturated = float(np.mean(sent >= SATURATION_FRACTION * max_spool_m))
+
+    lateness = col("lateness_s")
+    compute = col("compute_s")
+    bus_loads = np.array([s.bus_load for s in stats], dtype=np.float64)
+    trips = [e.message or e.kind for e in events if e.kind.startswith("trip")]
+
+    return {
+        "cycles": n,
+        "simulated_s": float(t_s.max() - t_s.min()) if n else 0.0,
+        "max_abs_error_m": _nan_stat(np.abs(error), np.max),
+        "rms_error_m": _nan_stat(error, lambda e: math.sqrt(float(np.mean(e * e)))),
+        "max_abs_velocity_error_mps": _nan_stat(np.abs(velocity_error), np.max),
+        "stuck_time_s": stuck_time,
+        "valve_saturated_fraction": saturated,
+        "lateness_p50_s": _nan_stat(lateness, lambda v: np.percentile(v, 50)),
+        "lateness_p99_s": _nan_stat(lateness, lambda v: np.percentile(v, 99)),
+        "lateness_p999_s": _nan_stat(lateness, lambda v: np.percentile(v, 99.9)),
+        "lateness_max_s": _nan_stat(lateness, np.max),
+        "compute_p50_s": _nan_stat(compute, lambda v: np.percentile(v, 50)),
+        "compute_p99_s": _nan_stat(compute, lambda v: np.percentile(v, 99)),
+        "overruns": int(np.sum(np.asarray(cycles["overrun"], dtype=bool))) if "overrun" in cycles else 0,
+        "frames_lost": int(np.sum(np.asarray(cycles["frames_missing"]))) if "frames_missing" in cycles else 0,
+        "bus_load": _nan_stat(bus_loads, np.mean),
+        "trips": trips,
+    }
+
+
+# key -> (label, scale, unit); keys not listed print as they are
+_DISPLAY = {
+    "max_abs_error_m": ("max |position error|", 1e3, "mm"),
+    "rms_error_m": ("rms position error", 1e3, "mm"),
+    "max_abs_velocity_error_mps": ("max |velocity error|", 1e3, "mm/s"),
+    "stuck_time_s": ("stuck time", 1.0, "s"),
+    "valve_saturated_fraction": ("valve saturated", 100.0, "%"),
+    "simulated_s": ("run length (t_s span)", 1.0, "s"),
+    "wall_s": ("wall time", 1.0, "s"),
+    "lateness_p50_s": ("lateness p50", 1e6, "us"),
+    "lateness_p99_s": ("lateness p99", 1e6, "us"),
+    "lateness_p999_s": ("lateness p99.9", 1e6, "us"),
+    "lateness_max_s": ("lateness max", 1e6, "us"),
+    "compute_p50_s": ("compute p50", 1e6, "us"),
+    "compute_p99_s": ("compute p99", 1e6, "us"),
+    "bus_load": ("bus load (mean)", 100.0, "%"),
+}
+
+
+def _format_value(key: str, value: object) -> tuple[str, str, str]:
+    label, scale, unit = _DISPLAY.get(key, (key.replace("_", " "), 1.0, ""))
+    if value is None:
+        return label, "n/a", ""
+    if isinstance(value, bool) or isinstance(value, str):
+        return label, str(value), unit
+    if isinstance(value, int):
+        return label, f"{value:d}", unit
+    if isinstance(value, float):
+        return label, f"{value * scale:.4g}", unit
+    if isinstance(value, (list, tuple)):
+        return label, "; ".join(map(str, value)) if value else "none", unit
+    return label, str(value), unit
+
+
+def format_summary(summary: Mapping[str, object]) -> str:
+    """A readable aligned table, known figures first in a fixed order, the rest after."""
+    keys = [k for k in SUMMARY_KEYS if k in summary] + [k for k in summary if k not in SUMMARY_KEYS]
+    rows = [_format_value(k, summary[k]) for k in keys]
+    width = max((len(r[0]) for r in rows), default=0)
+    value_width = max((len(r[1]) for r in rows if len(r[1]) < 24), default=0)
+    return "\n".join(f"{label:<{width}}  {value:>{value_width}} {unit}".rstrip() for label, value, unit in rows)

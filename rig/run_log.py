@@ -1,0 +1,60 @@
+"""Where a run's MCAP log goes and what it carries (config, calibration, version)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import subprocess
+from importlib import metadata
+from pathlib import Path
+
+from logs.writer import open_log_writer
+from rig.config import RigConfig, config_to_yaml
+from rig.loop import LoopResult
+
+
+def software_version() -> str:
+    try:
+        version = metadata.version("pneumatic-hil-rig")
+    except metadata.PackageNotFoundError:
+        version = "unknown"
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).resolve().parent, timeout=2).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"{version}+{commit}" if commit else version
+
+
+def log_path_for(config: RigConfig, mode: str, explicit: str | Path | None) -> Path:
+    if explicit is not None:
+        path = Path(explicit)
+    else:
+        stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+        name = config.logging.name or f"{stamp}-{mode}-{config.controller.name}"
+        path = Path(config.logging.directory) / f"{name}.mcap"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def open_run_log(config: RigConfig, path: Path, mode: str, in_process: bool):
+    return open_log_writer(
+        path, config_to_yaml(config), config.calibration.model_dump(), software_version(),
+        {"mode": mode, "controller": config.controller.name, "layout": config.plant.valve.layout},
+        in_process=in_process,
+    )
+
+
+def write_simulation_log(config: RigConfig, result: LoopResult, explicit: str | Path | None) -> Path:
+    """Simulation logs are written after the run: the loop stays as fast as the CPU allows."""
+    path = log_path_for(config, "simulate", explicit)
+    writer = open_run_log(config, path, "simulate", in_process=True)
+    try:
+        for event in result.events:
+            writer.write_event(event)
+        for record in result.records:
+            writer.write_cycle(record)
+    finally:
+        writer.close()
+    if writer.failed:
+        raise OSError(writer.failed)
+    return path

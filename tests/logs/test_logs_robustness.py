@@ -1,0 +1,176 @@
+"""Nothing written is lost: SIGKILL of the rig, SIGINT to its group, a killed writer, a full disk."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from logs.reader import read_run
+from logs.recover import recover
+from logs.writer import InProcessLogWriter, LogWriter
+from tests.logs.synthetic import make_frames, make_record
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _start_stub(path: Path) -> tuple[subprocess.Popen, int]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tests.logs.rig_stub", str(path)],
+        cwd=ROOT, stdout=subprocess.PIPE, text=True, start_new_session=True,
+    )
+    line = proc.stdout.readline()
+    assert line.startswith("ready"), f"stub did not start: {line!r}"
+    return proc, int(line.split()[1])
+
+
+def _wait_gone(pid: int, timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        # a zombie still answers kill(0); it is finished once its state is Z
+        try:
+            if Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z":
+                return
+        except FileNotFoundError:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"process {pid} still running after {timeout_s} s")
+
+
+def _assert_cycles_consecutive(run) -> None:
+    assert run.n_cycles > 300
+    np.testing.assert_array_equal(run.cycles["cycle"], np.arange(run.n_cycles))
+
+
+def test_sigkill_of_the_rig_leaves_a_finished_file(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc, writer_pid = _start_stub(path)
+    time.sleep(0.3)
+    proc.kill()
+    proc.wait()
+    _wait_gone(writer_pid)  # the writer saw EOF and finalized the file
+    run = read_run(path)
+    assert run.complete
+    _assert_cycles_consecutive(run)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_to_the_process_group_does_not_lose_the_file(tmp_path, signum):
+    path = tmp_path / "interrupted.mcap"
+    proc, writer_pid = _start_stub(path)
+    time.sleep(0.3)
+    os.killpg(proc.pid, signum)  # reaches the rig and its writer process alike
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+    assert "closed None" in out
+    run = read_run(path)
+    assert run.complete
+    _assert_cycles_consecutive(run)
+
+
+def test_killed_writer_is_reported_and_the_file_recovers(tmp_path):
+    path = tmp_path / "writer_killed.mcap"
+    rng = np.random.default_rng(0)
+    writer = LogWriter.open(path, "a: 1\n", {}, "v", {}, chunk_size=8 * 1024, flush_interval_s=0.1)
+    written = 0
+    for i in range(400):
+        writer.write_cycle(make_record(i, rng), make_frames(i, rng))
+        written += 1
+        time.sleep(0.0005)
+    time.sleep(0.3)  # let the writer close a chunk or two
+    os.kill(writer.pid, signal.SIGKILL)
+    _wait_gone(writer.pid)
+    deadline = time.monotonic() + 10
+    i = written
+    while writer.failed is None and time.monotonic() < deadline:
+        writer.write_cycle(make_record(i, rng))
+        i += 1
+        time.sleep(0.001)
+    assert writer.failed is not None and "died" in writer.failed
+    writer.close()
+
+    truncated = read_run(path)
+    assert not truncated.complete
+    assert 0 < truncated.n_cycles <= written
+    np.testing.assert_array_equal(truncated.cycles["cycle"], np.arange(truncated.n_cycles))
+
+    fixed = tmp_path / "recovered.mcap"
+    result = recover(path, fixed)
+    assert result.messages > 0 and not result.complete_source
+    run = read_run(fixed)
+    assert run.complete
+    assert run.n_cycles == truncated.n_cycles
+    assert run.config_yaml == "a: 1\n"
+    for name, column in truncated.cycles.items():
+        np.testing.assert_array_equal(run.cycles[name], column, err_msg=name)
+
+
+def test_recover_of_a_cut_file(tmp_path, writer_class=InProcessLogWriter):
+    """Cutting a finished file anywhere leaves a prefix of its cycles."""
+    from tests.logs.conftest import write_synthetic_log
+
+    path = tmp_path / "full.mcap"
+    write_synthetic_log(InProcessLogWriter, path, n=3000)
+    full = read_run(path)
+    data = path.read_bytes()
+    for fraction in (0.3, 0.7):
+        cut = tmp_path / f"cut{fraction}.mcap"
+        cut.write_bytes(data[: int(len(data) * fraction)])
+        recover(cut, tmp_path / "out.mcap")
+        run = read_run(tmp_path / "out.mcap")
+        assert 0 < run.n_cycles < full.n_cycles
+        for name in ("cycle", "position_m", "breakaway"):
+            np.testing.assert_array_equal(run.cycles[name], full.cycles[name][: run.n_cycles])
+
+
+def test_recover_refuses_nonsense(tmp_path):
+    with pytest.raises(ValueError, match="no such log file"):
+        recover(tmp_path / "none.mcap", tmp_path / "out.mcap")
+    (tmp_path / "same.mcap").write_bytes(b"x")
+    with pytest.raises(ValueError, match="must differ"):
+        recover(tmp_path / "same.mcap", tmp_path / "same.mcap")
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    mount = tmp_path / "tiny"
+    mount.mkdir()
+    result = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mount)], capture_output=True)
+    if result.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs (needs root): {result.stderr.decode().strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+@pytest.mark.parametrize("writer_class", [LogWriter, InProcessLogWriter], ids=["process", "in_process"])
+def test_full_disk_sets_failed_and_keeps_earlier_data(tiny_disk, writer_class):
+    path = tiny_disk / "full.mcap"
+    rng = np.random.default_rng(0)
+    writer = writer_class.open(path, "a: 1\n", {}, "v", {}, chunk_size=8 * 1024, flush_interval_s=0.05)
+    deadline = time.monotonic() + 20
+    i = 0
+    while writer.failed is None and time.monotonic() < deadline:
+        writer.write_cycle(make_record(i, rng), make_frames(i, rng))
+        i += 1
+        if i % 50 == 0:
+            time.sleep(0.002)
+    assert writer.failed is not None, "the disk never filled"
+    assert "disk full" in writer.failed
+    writer.close()
+    writer.close()
+    assert "disk full" in (writer.failed or "")
+    run = read_run(path)
+    assert 0 < run.n_cycles < i
+    np.testing.assert_array_equal(run.cycles["cycle"], np.arange(run.n_cycles))
