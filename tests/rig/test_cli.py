@@ -1,0 +1,86 @@
+"""The `rig` command as a user types it: simulate, report, review, errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = str(ROOT / "configs" / "paper.yaml")
+SIMULATE_KEYS = {"max_abs_error_m", "rms_error_m", "max_abs_velocity_error_mps", "stuck_time_s",
+                 "valve_saturated_fraction", "simulated_s", "wall_s"}
+
+
+def rig(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def simulated_log(tmp_path_factory) -> tuple[Path, dict]:
+    log = tmp_path_factory.mktemp("runs") / "paper.mcap"
+    done = rig("simulate", PAPER, "--json", "--log", str(log))
+    assert done.returncode == 0, done.stderr
+    return log, json.loads(done.stdout)
+
+
+def test_simulate_json_has_the_promised_keys(simulated_log) -> None:
+    _, summary = simulated_log
+    assert SIMULATE_KEYS <= summary.keys()
+    assert summary["simulated_s"] == pytest.approx(2.0)
+    assert summary["max_abs_error_m"] < 6e-3
+
+
+def test_simulate_table_and_overrides() -> None:
+    done = rig("simulate", PAPER, "--no-log", "--set", "controller.name=eq19", "--set", "plant.friction.coulomb_n=20")
+    assert done.returncode == 0, done.stderr
+    assert "max |position error|" in done.stdout and "real time factor" in done.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "start"),
+    [
+        (["--set", "plant.mass_kg=-3"], "rig simulate: plant.mass_kg:"),
+        (["--set", "plant.massa=3"], "rig simulate: plant.massa: unknown key"),
+        (["--set", "controller.name=eq99"], "rig simulate: controller.name: unknown controller 'eq99'"),
+        (["--set", "safety.soft_limits_m=[-0.7,0.5]"], "rig simulate: safety.soft_limits_m:"),
+    ],
+)
+def test_bad_config_is_one_line_and_exit_2(args: list[str], start: str) -> None:
+    done = rig("simulate", PAPER, "--no-log", *args)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(start), done.stderr
+
+
+def test_missing_config_file_is_one_line() -> None:
+    done = rig("simulate", "configs/nope.yaml", "--no-log")
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
+
+
+def test_trip_exits_non_zero_with_the_reason() -> None:
+    done = rig("simulate", PAPER, "--no-log", "--set", "controller.name=eq24")
+    assert done.returncode == 1
+    assert "TRIP: soft limit" in done.stderr
+
+
+def test_report_from_the_log_matches_the_simulation(simulated_log) -> None:
+    log, summary = simulated_log
+    done = rig("report", str(log), "--json")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    for key in ("max_abs_error_m", "rms_error_m", "max_abs_velocity_error_mps", "stuck_time_s",
+                "valve_saturated_fraction", "simulated_s"):
+        assert report[key] == pytest.approx(summary[key], rel=1e-9, abs=1e-12), key
+
+
+def test_review_saves_a_recording(simulated_log, tmp_path: Path) -> None:
+    log, _ = simulated_log
+    out = tmp_path / "run.rrd"
+    done = rig("review", str(log), "--save", str(out))
+    assert done.returncode == 0, done.stderr
+    assert out.stat().st_size > 10_000
