@@ -102,6 +102,7 @@ class RigLoop:
         self.state = LoopState.CONFIGURE
         self._t0 = 0.0
         self._overruns = 0
+        self._sensor_wait_s = 0.0
 
     # ------------------------------------------------------------------ public
 
@@ -200,8 +201,9 @@ class RigLoop:
             t = k * period
             started = perf()
             record, frames, trip = self._cycle(first_cycle + k, t, deadline, lateness)
-            # CPU time of the cycle's work, measured on the wall even when the loop's clock is simulated.
-            compute = perf() - started
+            # The cycle's own work on the wall clock (even when the loop's clock is simulated),
+            # without the wait for the devices' answers (that is I/O: the frame ages show it).
+            compute = perf() - started - self._sensor_wait_s
             record.compute_s = compute
             overrun = clock.now() + (compute if simulated else 0.0) > deadline + period
             if overrun:
@@ -228,7 +230,9 @@ class RigLoop:
     def _cycle(self, cycle: int, t: float, deadline: float, lateness: float) -> tuple[CycleRecord, Sequence[CanFrame], str | None]:
         io = self.io
         io.trigger(cycle, deadline)                                              # 1
+        waiting = time.perf_counter()
         sample = io.collect(cycle, deadline + self.settings.sensor_wait_s)        # 2
+        self._sensor_wait_s = time.perf_counter() - waiting
         collected = self.clock.now()
         state = self.estimation.estimate(deadline - self._t0, sample)            # 3
         reference = self.trajectory.sample(t)

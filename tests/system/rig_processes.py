@@ -1,0 +1,86 @@
+"""Start `rig emulate` and `rig run` as separate processes inside a private network namespace."""
+
+from __future__ import annotations
+
+import json
+import selectors
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from tests.system.netns import NetNs
+
+ROOT = Path(__file__).resolve().parents[2]
+UDP_CONFIG = ROOT / "configs" / "emulator-udp.yaml"
+
+
+def rig_argv(*args: str) -> list[str]:
+    return [sys.executable, "-m", "rig.cli", *args]
+
+
+def start_emulator(ns: NetNs, config: Path = UDP_CONFIG, *args: str, ready_timeout_s: float = 30.0) -> subprocess.Popen:
+    """The emulator, once it has said it is ready (its first line of output)."""
+    proc = ns.popen(rig_argv("emulate", str(config), *args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                    text=True, cwd=ROOT)
+    line = _read_line(proc, ready_timeout_s)
+    if "ready" not in line:
+        proc.kill()
+        out, err = proc.communicate(timeout=5)
+        raise RuntimeError(f"emulator did not get ready: {line!r} {out} {err}")
+    return proc
+
+
+@dataclass
+class RunResult:
+    returncode: int
+    summary: dict | None
+    stderr: str
+
+
+def run_rig(ns: NetNs, log: Path, *args: str, config: Path = UDP_CONFIG, timeout_s: float = 120.0) -> RunResult:
+    done = ns.run(rig_argv("run", str(config), "--json", "--log", str(log), *args), timeout=timeout_s,
+                  capture_output=True, text=True, cwd=ROOT)
+    summary = json.loads(done.stdout) if done.stdout.strip().startswith("{") else None
+    return RunResult(done.returncode, summary, done.stderr)
+
+
+def start_rig(ns: NetNs, log: Path, *args: str, config: Path = UDP_CONFIG) -> subprocess.Popen:
+    return ns.popen(rig_argv("run", str(config), "--json", "--log", str(log), *args),
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def wait_for_log_growth(log: Path, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if log.exists() and log.stat().st_size > 0:
+            return
+        time.sleep(0.05)
+    raise TimeoutError(f"{log} not created")
+
+
+def stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> tuple[str, str]:
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        return proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate(timeout=5)
+
+
+def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
+    selector = selectors.DefaultSelector()
+    selector.register(proc.stdout, selectors.EVENT_READ)
+    if not selector.select(timeout_s):
+        return ""
+    return proc.stdout.readline()
+
+
+def overrides(items: Sequence[str]) -> list[str]:
+    out: list[str] = []
+    for item in items:
+        out += ["--set", item]
+    return out

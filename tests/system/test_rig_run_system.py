@@ -1,0 +1,150 @@
+"""`rig run` against `rig emulate`, separate processes over udp_multicast in a private netns.
+
+Tracking must match `rig simulate` with the same sensor models (within 2 mm in real
+time, 0.1 mm in lockstep), and every fault path must end safe, non-zero and with
+a readable log.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from logs.reader import read_run
+from rig.config import load_config
+from rig.simulate import simulate
+from tests.system.netns import NetNs
+from tests.system.rig_processes import (
+    UDP_CONFIG, overrides, run_rig, start_emulator, start_rig, stop, wait_for_log_growth,
+)
+
+pytestmark = [pytest.mark.system, pytest.mark.netns]
+
+FRICTION_COMPENSATED = ["plant.friction.static_n=45", "plant.friction.coulomb_n=20",
+                        "controller.friction_compensation=true"]
+
+
+def simulated_positions(sets: list[str]) -> np.ndarray:
+    config = load_config(UDP_CONFIG, sets + ["simulate.sensors=modelled"])
+    records = simulate(config).result.records
+    return np.array([r.position_m for r in records])
+
+
+def logged_positions(log: Path) -> np.ndarray:
+    run = read_run(log)
+    assert run.complete, run.read_error
+    return run.cycles["position_m"]
+
+
+def max_difference(a: np.ndarray, b: np.ndarray) -> float:
+    n = min(len(a), len(b))
+    assert n > 1900
+    return float(np.max(np.abs(a[:n] - b[:n])))
+
+
+def track(netns: NetNs, tmp_path: Path, sets: list[str], lockstep: bool) -> tuple[dict, float]:
+    flag = ["--lockstep"] if lockstep else []
+    emulator = start_emulator(netns, UDP_CONFIG, *flag, *overrides(sets))
+    try:
+        log = tmp_path / "run.mcap"
+        result = run_rig(netns, log, *overrides(sets + [f"loop.lockstep={str(lockstep).lower()}"]), "--quiet")
+    finally:
+        stop(emulator)
+    assert result.returncode == 0, result.stderr
+    return result.summary, max_difference(logged_positions(log), simulated_positions(sets))
+
+
+@pytest.mark.parametrize("sets", [[], FRICTION_COMPENSATED], ids=["eq16", "eq16_fc_fs45_fc20"])
+def test_real_time_run_tracks_like_the_simulation(netns: NetNs, tmp_path: Path, sets: list[str]) -> None:
+    summary, difference = track(netns, tmp_path, sets, lockstep=False)
+    assert summary["trips"] == []
+    assert difference < 2e-3, f"run vs simulate differ by {difference * 1e3:.3f} mm"
+
+
+@pytest.mark.parametrize("sets", [[], FRICTION_COMPENSATED], ids=["eq16", "eq16_fc_fs45_fc20"])
+def test_lockstep_run_matches_the_simulation(netns: NetNs, tmp_path: Path, sets: list[str]) -> None:
+    summary, difference = track(netns, tmp_path, sets, lockstep=True)
+    assert summary["frames_lost"] == 0
+    assert difference < 1e-4, f"lockstep run vs simulate differ by {difference * 1e3:.4f} mm"
+
+
+def last_valve_command(log: Path) -> tuple[int, float]:
+    """Control word and setpoint of the last valve setpoint frame the rig sent."""
+    from drivers.protocol import Protocol
+
+    protocol = Protocol()
+    run = read_run(log)
+    setpoint_id = protocol.ids.valve_setpoint[0]
+    sent = [f for f in run.frames.to_can_frames() if f.arbitration_id == setpoint_id and not f.is_rx]
+    assert sent, "no valve setpoint in the log"
+    codec = protocol.codec_for_id(setpoint_id)
+    values = codec.decode(sent[-1].data)
+    return int(values[codec.index("ControlWord")]), float(values[codec.index("Setpoint")])
+
+
+def test_emulator_killed_mid_run_trips_on_staleness_and_ends_safe(netns: NetNs, tmp_path: Path) -> None:
+    emulator = start_emulator(netns)
+    log = tmp_path / "killed.mcap"
+    rig = start_rig(netns, log, "--duration", "20")
+    try:
+        wait_for_log_growth(log)
+        time.sleep(1.5)
+        emulator.kill()
+        out, err = rig.communicate(timeout=30)
+    finally:
+        stop(emulator)
+        stop(rig)
+    assert rig.returncode == 1
+    assert "stale" in err or "heartbeat" in err, err
+    control, setpoint = last_valve_command(log)
+    assert control & 1 == 0 and setpoint == 0.0          # disabled at the safe setpoint
+    run = read_run(log)
+    assert run.complete
+    assert any(e.kind.startswith("trip") for e in run.events)
+
+
+def test_trajectory_beyond_soft_limits_is_refused(netns: NetNs, tmp_path: Path) -> None:
+    emulator = start_emulator(netns)
+    try:
+        result = run_rig(netns, tmp_path / "refused.mcap", "--set", "safety.soft_limits_m=[-0.45,0.45]")
+    finally:
+        stop(emulator)
+    assert result.returncode == 1
+    assert "refused before start" in result.stderr
+
+
+def test_stuck_encoder_trips_the_following_error(netns: NetNs, tmp_path: Path) -> None:
+    emulator = start_emulator(netns, UDP_CONFIG, "--fault", "stuck_encoder_after_s=0.5")
+    try:
+        result = run_rig(netns, tmp_path / "stuck.mcap")
+    finally:
+        stop(emulator)
+    assert result.returncode == 1
+    assert "following error" in result.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signals_stop_safe_and_close_the_log(netns: NetNs, tmp_path: Path, sig: signal.Signals) -> None:
+    emulator = start_emulator(netns)
+    log = tmp_path / f"{sig.name}.mcap"
+    rig = start_rig(netns, log, "--duration", "20")
+    try:
+        wait_for_log_growth(log)
+        time.sleep(1.5)
+        rig.send_signal(sig)
+        time.sleep(0.05)
+        rig.send_signal(sig)                 # a second Ctrl-C must not skip the safe path
+        out, err = rig.communicate(timeout=30)
+    finally:
+        stop(emulator)
+        stop(rig)
+    assert rig.returncode == 1, err
+    assert f"e-stop: {sig.name}" in err
+    control, setpoint = last_valve_command(log)
+    assert control & 1 == 0 and setpoint == 0.0
+    run = read_run(log)
+    assert run.complete and len(run.cycles["t_s"]) > 500
