@@ -28,7 +28,7 @@ from rig.clock import SimulatedClock  # noqa: E402
 from rig.config import load_config  # noqa: E402
 from rig.loop import RigLoop  # noqa: E402
 from rig.safety import SafetySupervisor  # noqa: E402
-from rig.simulate import estimation_for, simulate, _with_single_arm_cycle  # noqa: E402
+from rig.simulate import estimation_for, simulate  # noqa: E402
 from rig.sim_io import SimulatedRig  # noqa: E402
 
 CASES = [
@@ -63,7 +63,7 @@ def reference_positions(overrides: list[str]) -> np.ndarray:
     trajectory = build.trajectory(config)
     loop = RigLoop(SimulatedRig(plant), SimulatedClock(), build.controller(config), trajectory,
                    estimation_for(config), SafetySupervisor(build.safety_limits(config)),
-                   _with_single_arm_cycle(build.loop_settings(config, trajectory)))
+                   build.loop_settings(config, trajectory))
     return np.array([r.true_position_m for r in loop.run().records])
 
 

@@ -52,10 +52,10 @@ def _open_error_line(kwargs: Mapping[str, Any], error: BaseException) -> str:
 class BusPort:
     """send/recv over a bus, dropping the frames this node sent itself.
 
-    Transports differ: socketcan and virtual(receive_own_messages=True) mark
-    echoes with is_rx=False, udp_multicast loops every datagram back unmarked
-    (its receive_own_messages cannot be switched off). Dropping both the
-    is_rx=False frames and the ids this node transmits works on all of them.
+    Transports differ: udp_multicast loops every datagram back unmarked (its
+    receive_own_messages cannot be switched off), socketcan marks every locally
+    created frame is_rx=False, ours or not. Dropping the ids this node transmits
+    works on all of them.
     Errors never leave send/recv: they are counted in `health`.
     """
 
@@ -93,9 +93,10 @@ class BusPort:
             self.health.own_filtered += 1  # and read on: what is queued behind it may be ours to take
 
     def is_own(self, msg: can.Message) -> bool:
-        if msg.is_error_frame:
-            return False
-        return not msg.is_rx or (not msg.is_extended_id and msg.arbitration_id in self.own_ids)
+        # By id alone: python-can's socketcan marks every frame created on this host
+        # is_rx=False (MSG_DONTROUTE), other processes' frames included, so is_rx
+        # cannot tell our echoes from a local peer's frames on vcan.
+        return not msg.is_error_frame and not msg.is_extended_id and msg.arbitration_id in self.own_ids
 
     def close(self) -> None:
         self.bus.shutdown()

@@ -151,4 +151,5 @@ def loop_settings(config: cfg.RigConfig, trajectory: Trajectory, duration_s: flo
         duration_s=run_for,
         sensor_wait_s=loop.sensor_wait_s,
         overrun_trip_after=loop.overrun_trip_after,
+        arm_fresh_cycles=loop.arm_fresh_cycles,
     )

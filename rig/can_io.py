@@ -56,6 +56,8 @@ class CanRig:
         self._bits = 0
         self._bits_since = time.perf_counter()
         self._counter = 0
+        self._previous_counter = 0
+        self._used: dict[str, int] = {}
         # time.time() base of msg.timestamp -> the loop's perf_counter base
         self._wall_to_perf = time.time() - time.perf_counter()
         self._safe_sent = False
@@ -115,6 +117,7 @@ class CanRig:
 
     def trigger(self, cycle: int, now_s: float) -> None:
         self.heartbeat.tick()
+        self._previous_counter = self._counter
         self._counter = self.sync.send()
 
     def collect(self, cycle: int, wait_until_s: float) -> Sample:
@@ -128,10 +131,10 @@ class CanRig:
 
         deadline = time.perf_counter() + self.settings.lockstep_wait_s if self.settings.lockstep else wait_until_s
         self.router.receive_until(self._port, deadline, answered, clock=time.perf_counter)
-        fresh_position = encoder.fresh(counter)
-        fresh_pressure = pressures.fresh(counter)
-        received = fresh_position + fresh_pressure + sum(v.fresh(counter) for v in due_valves)
+        received = encoder.fresh(counter) + pressures.fresh(counter) + sum(v.fresh(counter) for v in due_valves)
         enc, press = encoder.read(), pressures.read()
+        fresh_position = self._new_enough(enc, "encoder")
+        fresh_pressure = self._new_enough(press, "pressures")
         offset = self._wall_to_perf
         valve_times = [v.read().timestamp_s - offset for v in self.valves if v.read() is not None]
         sample = Sample(
@@ -150,6 +153,16 @@ class CanRig:
             frames=self._take_frames(),
         )
         return sample
+
+    def _new_enough(self, measurement, device: str) -> bool:
+        """This cycle's answer, or last cycle's arriving late and not used yet (counted missing, not stale)."""
+        if measurement is None:
+            return False
+        counter = measurement.sync_counter
+        if counter == self._counter or (counter == self._previous_counter and self._used.get(device) != counter):
+            self._used[device] = counter
+            return True
+        return False
 
     def send(self, spool_m: tuple[float, ...], now_s: float) -> None:
         for valve, u in zip(self.valves, spool_m):

@@ -199,8 +199,9 @@ class Realtime(_Section):
 
 class Loop(_Section):
     period_s: float = Field(1.0e-3, gt=0)
-    sensor_wait_s: float = Field(6.0e-4, ge=0)   # wait at most this long for a cycle's sensor frames
+    sensor_wait_s: float = Field(7.0e-4, ge=0)   # wait at most this long for a cycle's sensor frames
     overrun_trip_after: int = Field(0, ge=0)     # consecutive overruns that trip; 0 = count only
+    arm_fresh_cycles: int = Field(1, ge=1)       # cycles with every sensor fresh before the valve is commanded
     lockstep: bool = False
     realtime: Realtime = Realtime()
 

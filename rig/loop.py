@@ -115,9 +115,9 @@ class RigLoop:
                 self._t0 = self.clock.now()
                 self.io.configure(self._t0)
                 self._set_state(LoopState.ARM, "devices found")
-                cycle = self._arm()
+                cycle, first_deadline = self._arm()
                 self._set_state(LoopState.RUN, "sensors fresh, tracking starts")
-                trip = self._run_cycles(cycle)
+                trip = self._run_cycles(cycle, first_deadline)
             except RigIOError as exc:
                 trip = f"devices: {exc}"
             except Exception as exc:  # a bug of ours must still leave the valve safe
@@ -141,7 +141,7 @@ class RigLoop:
         reason = self.safety.refuse_trajectory(self.trajectory)
         return f"refused before start: {reason}" if reason else None
 
-    def _arm(self) -> int:
+    def _arm(self) -> tuple[int, float]:
         """Enable the valves at their safe setpoint and wait for fresh sensors: never command blind."""
         period = self.settings.period_s
         self.io.arm(self.clock.now())
@@ -165,21 +165,20 @@ class RigLoop:
                     f"(last: encoder {'fresh' if sample.fresh_position else 'missing'}, "
                     f"pressure {'fresh' if sample.fresh_pressure else 'missing'})"
                 )
-        return cycle
+        return cycle, deadline   # tracking goes on at the next slot of the same grid
 
     def _pressures_fresh(self, sample: Sample) -> bool:
         return sample.fresh_pressure or not self.estimation.needs_pressures
 
     # --------------------------------------------------------------- cycles
 
-    def _run_cycles(self, first_cycle: int) -> str | None:
+    def _run_cycles(self, first_cycle: int, start: float) -> str | None:
         settings = self.settings
         period = settings.period_s
         n_cycles = int(round(settings.duration_s / period)) + 1
         clock, io, sink = self.clock, self.io, self.sink
         perf = time.perf_counter
         simulated = isinstance(clock, SimulatedClock)
-        start = clock.now()
         consecutive_overruns = 0
         self.controller.reset()
         self.safety.reset()

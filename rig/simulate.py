@@ -43,7 +43,7 @@ def simulate(config: RigConfig, log_path: str | Path | None = None, write_log: b
         trajectory=trajectory,
         estimation=estimation_for(config),
         safety=SafetySupervisor(build.safety_limits(config)),
-        settings=_with_single_arm_cycle(build.loop_settings(config, trajectory)),
+        settings=build.loop_settings(config, trajectory),
     )
     wall_start = time.perf_counter()
     result = loop.run()
@@ -83,13 +83,6 @@ def estimation_for(config: RigConfig) -> StateEstimation:
 def estimation_for_sensors(config: RigConfig) -> StateEstimation:
     """What real (or modelled) sensors allow: velocity and acceleration from the encoder."""
     return SensorEstimation(build.differentiator(config))
-
-
-def _with_single_arm_cycle(settings):
-    # The simulated sensors are fresh at once; one arming cycle keeps t = 0 at the paper's x(0).
-    from dataclasses import replace
-
-    return replace(settings, arm_fresh_cycles=1)
 
 
 def records_to_columns(records: Sequence[CycleRecord]) -> dict[str, np.ndarray]:

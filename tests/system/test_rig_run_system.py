@@ -22,7 +22,7 @@ from tests.system.rig_processes import (
     UDP_CONFIG, overrides, run_rig, start_emulator, start_rig, stop, wait_for_log_growth,
 )
 
-pytestmark = [pytest.mark.system, pytest.mark.netns]
+pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow]
 
 FRICTION_COMPENSATED = ["plant.friction.static_n=45", "plant.friction.coulomb_n=20",
                         "controller.friction_compensation=true"]
