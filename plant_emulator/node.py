@@ -24,9 +24,10 @@ speaks the rig's protocol through the drivers' device side (drivers.device_side)
   in its status word. It stays safe until a control word with fault reset
   (which also sends the EMCY error reset, code 0). An e-stop frame does the
   same without an EMCY.
-- Time: the model clock starts with the first NMT start (at power-on for
-  self-starting devices): until the rig takes over, the plant rests in its
-  initial state, so a run starts from the state a simulation starts from.
+- Time: the model clock starts when a valve amplifier is first enabled (at
+  power-on for self-starting devices): until the rig arms, the plant rests in
+  its initial state (as with the supply shut off), so a run starts from the
+  state a simulation starts from.
   In real-time mode the model then follows time.perf_counter: it is advanced
   to the wall time at every received frame and at least every idle_step_s
   (with no SYNC at all it runs on with the last setpoints). In lockstep mode
@@ -351,6 +352,8 @@ class EmulatorNode:
             setpoint = math.copysign(limit, setpoint)
         valve.enabled = bool(word & ControlWord.ENABLE)
         valve.setpoint_m = setpoint if valve.enabled else 0.0
+        if valve.enabled:
+            self._start_model(self._now_s)   # the supply opens with the amplifier: the plant rests until then
 
     def _on_nmt(self, values: Values, msg: can.Message) -> None:
         command, node = int(values[0]), int(values[1])
@@ -359,7 +362,6 @@ class EmulatorNode:
                 continue
             if command == NmtCommand.START:
                 self.nmt_state[role] = NmtState.OPERATIONAL
-                self._start_model(self._now_s)
             elif command == NmtCommand.STOP:
                 self.nmt_state[role] = NmtState.STOPPED
             elif command == NmtCommand.ENTER_PRE_OPERATIONAL:

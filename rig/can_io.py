@@ -227,6 +227,10 @@ class CanRig:
             self._frames.append(CanFrame(msg.timestamp, msg.arbitration_id, bytes(msg.data),
                                          msg.is_extended_id, msg.is_error_frame))
 
+    def take_frames(self) -> list[CanFrame]:
+        """Frames sent and received since the last cycle's collect (the safe command's, at the end)."""
+        return self._take_frames()
+
     def _take_frames(self) -> list[CanFrame]:
         frames, self._frames = self._frames, []
         return frames

@@ -122,7 +122,7 @@ def _run(args: argparse.Namespace) -> int:
 
     config = load_config(args.config, args.overrides)
     outcome = run(config, duration_s=args.duration, log_path=args.log, write_log=not args.no_log,
-                  live_view=args.rerun, progress=not (args.quiet or args.json))
+                  live_view=args.rerun, progress=not (args.quiet or args.json), restore_signals=False)
     _print_summary(outcome.summary, args.json)
     if outcome.trip:
         print(f"rig run: TRIP: {outcome.trip}", file=sys.stderr)

@@ -210,7 +210,7 @@ class Safety(_Section):
     soft_limits_m: tuple[float, float] = (-0.5, 0.5)
     braking_mps2: float = Field(50.0, gt=0)      # assumed deceleration for the braking margin
     following_error_m: float = Field(0.05, gt=0)
-    stale_cycles: int = Field(5, ge=1)
+    stale_cycles: int = Field(10, ge=1)
     pressure_range_pa: tuple[float, float] = (0.3e5, 8.0e5)
     heartbeat_timeout_s: float = Field(0.3, gt=0)
 

@@ -124,11 +124,11 @@ class RigLoop:
                 self.io.make_safe()
                 self._event(EventLevel.ERROR, "trip.internal", f"internal error: {exc!r}")
                 raise
+        self.io.make_safe()
+        self._log_safe_command(LoopState.FAULT if trip is not None else LoopState.STOP)
         if trip is not None:
-            self.io.make_safe()
             self._set_state(LoopState.FAULT, trip, kind="trip", level=EventLevel.ERROR)
         else:
-            self.io.make_safe()
             self._set_state(LoopState.STOP, "trajectory complete")
         return LoopResult(
             records=self.records, events=self.events, trip=trip, final_state=self.state,
@@ -251,6 +251,19 @@ class RigLoop:
         requested = getattr(self.controller, "requested_spool_m", command.spool_m)
         record = _record(cycle, t, reference, state, sample, requested, command, sent, lateness, collected)
         return record, sample.frames, trip                                        # 7 (by the caller)
+
+    def _log_safe_command(self, state: LoopState) -> None:
+        """The frames of the safe command go into the log as one last record (sent = 0)."""
+        take = getattr(self.io, "take_frames", None)
+        frames = take() if take is not None else ()
+        if self.sink is None or not frames:
+            return
+        last = self.records[-1] if self.records else None
+        record = CycleRecord(
+            cycle=last.cycle + 1 if last else 0, t_s=last.t_s + self.settings.period_s if last else 0.0,
+            sent_a_m=0.0, sent_b_m=0.0 if self.io.valve_count > 1 else math.nan, state=int(state),
+        )
+        self.sink.write_cycle(record, frames)
 
     # --------------------------------------------------------------- events
 

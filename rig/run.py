@@ -48,7 +48,7 @@ def can_rig(config: RigConfig) -> CanRig:
 
 def run(
     config: RigConfig, duration_s: float | None = None, log_path: str | Path | None = None,
-    write_log: bool = True, live_view: bool = False, progress: bool = True,
+    write_log: bool = True, live_view: bool = False, progress: bool = True, restore_signals: bool = True,
 ) -> RunOutcome:
     trajectory = build.trajectory(config)
     settings = build.loop_settings(config, trajectory, duration_s)
@@ -72,19 +72,17 @@ def run(
     granted = apply_realtime(rt.sched_fifo, rt.priority, rt.cpu, rt.lock_memory, rt.gc)
     for note in granted.notes:
         reporter.warn(note)
-    device_report = None
-    try:
-        with _stop_on_signals(stop):
+    with _stop_on_signals(stop, restore_signals):
+        try:
             result = loop.run()
-    finally:
-        release_realtime(granted)
-        io.make_safe()
-        device_report = io.close()
-        reporter.close()
-        if writer is not None:
-            if device_report is not None:
+        finally:
+            release_realtime(granted)
+            io.make_safe()
+            device_report = io.close()
+            reporter.close()
+            if writer is not None:
                 writer.write_stats(_final_stats(loop, device_report))
-            writer.close()
+                writer.close()
     summary = summarize_run(result.records, result.events, config)
     summary.update(
         wall_s=result.wall_s,
@@ -114,8 +112,12 @@ def _final_stats(loop: RigLoop, report) -> LoopStats:
 
 
 @contextmanager
-def _stop_on_signals(stop: StopRequest) -> Iterator[None]:
-    """SIGINT/SIGTERM request a stop; the loop takes the safe path itself (a second Ctrl-C too)."""
+def _stop_on_signals(stop: StopRequest, restore: bool) -> Iterator[None]:
+    """SIGINT/SIGTERM request a stop; the loop takes the safe path itself.
+
+    A second Ctrl-C only repeats the request. The command line keeps the handlers
+    until the process exits (restore=False), so a late signal cannot cut the log's close.
+    """
 
     def handler(signum: int, _frame: Any) -> None:
         stop.request(f"e-stop: {signal.Signals(signum).name}")
@@ -124,8 +126,9 @@ def _stop_on_signals(stop: StopRequest) -> Iterator[None]:
     try:
         yield
     finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
+        if restore:
+            for sig, old in previous.items():
+                signal.signal(sig, old)
 
 
 class _Progress:

@@ -250,12 +250,15 @@ def test_setpoint_held_between_frames_and_model_follows_wall_time(setup) -> None
     assert s.node.plant.state.x2 > 0
 
 
-def test_model_rests_until_the_first_nmt_start(setup) -> None:
+def test_model_rests_until_a_valve_is_enabled(setup) -> None:
     s = setup(initial=PlantState(x1=-0.5, x2=0.0, x3=4.5e5, x4=4.2e5))   # would leave the stop at once
     s.node.start()
     s.step(0.5)
     assert s.node.plant.t_s == 0.0 and s.node.plant.state.x1 == -0.5
     s.rig.nmt.start()
+    s.step(0.2)
+    assert s.node.plant.t_s == 0.0                 # operational, but the valve is not enabled yet
+    s.rig.valves[0].send_setpoint(0.0, 1, enable=True)
     s.step()
     s.step(0.05)
     assert s.node.plant.t_s == pytest.approx(0.05, abs=1e-9) and s.node.plant.state.x1 > -0.5
@@ -424,8 +427,9 @@ def test_heartbeat_silence_stops_the_devices_heartbeats(setup) -> None:
 # -- lockstep ----------------------------------------------------------------------------------------------
 def test_lockstep_advances_one_period_per_sync_and_not_otherwise(setup) -> None:
     s = started(setup(lockstep=True, period_s=2e-3))
+    s.cycle(spool_m=(0.5e-3,), dt_s=0.1)           # this cycle's setpoint enables the valve: the model starts
     s.cycle(spool_m=(0.5e-3,), dt_s=0.1)
-    assert s.node.plant.t_s == 0.0                 # the first SYNC samples t = 0, as rig simulate does
+    assert s.node.plant.t_s == 0.0                 # the first SYNC after it samples t = 0, as rig simulate does
     for _ in range(25):
         s.cycle(spool_m=(0.5e-3,), dt_s=0.1)       # wall time runs far ahead of the model
     assert s.node.plant.t_s == pytest.approx(25 * 2e-3, abs=1e-12)
@@ -463,6 +467,7 @@ def test_run_loop_answers_in_real_time(setup) -> None:
     worker.start()
     try:
         s.rig.nmt.start()
+        s.rig.valves[0].send_setpoint(0.0, 0, enable=True)    # the model clock starts with the valve
         answered = 0
         for _ in range(50):
             counter = s.rig.sync.send()
