@@ -46,8 +46,8 @@ def full_loop(period_s: float, seconds: float, rt: bool) -> tuple[np.ndarray, np
     from rig.config import load_config
     from rig.run import run
 
-    sets = [f"loop.period_s={period_s}", "trajectory.kind=sine", "trajectory.amplitude_m=0.2",
-            "trajectory.period_s=2.0", f"trajectory.duration_s={seconds}", "logging.enabled=true",
+    # The paper's cosine (starts where the piston rests, at -0.5 m), then hold its end.
+    sets = [f"loop.period_s={period_s}", f"trajectory.hold_s={max(0.0, seconds - 2.0)}", "logging.enabled=true",
             "loop.sensor_wait_s=" + str(0.6 * period_s)]
     if rt:
         sets += ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true",
