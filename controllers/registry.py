@@ -28,16 +28,7 @@ class ControllerSettings:
     poles: tuple[complex | float, ...] = (-15.0, -15.0, -15.0)
     # Section 6 friction compensation
     friction_compensation: bool = False
-    kappa: float = 100.0
-    x1max_m: float = 0.5
-    accel_threshold_mps2: float = 0.1
-    correction_min: float = 0.0
-    correction_max: float = 3.0
-    stuck_velocity_mps: float = 2e-3
-    stuck_motion_m: float = 2e-5
-    stuck_dwell_s: float = 2e-3
-    breakaway_error_m: float = 2e-4
-    breakaway_reference_velocity_mps: float = 1e-3
+    friction: FrictionCompensationParams = field(default_factory=FrictionCompensationParams)
     # simplified and pressure-free laws
     f_mean: float = 0.75
     mu: float = 0.75
@@ -51,19 +42,12 @@ class ControllerSettings:
 
     def __post_init__(self) -> None:
         validate_poles(self.poles)
-        self.friction_params()  # validates the compensation fields
+        if not isinstance(self.friction, FrictionCompensationParams):
+            raise ValueError("settings.friction must be a FrictionCompensationParams")
         if not isinstance(self.pid, PidParams):
             raise ValueError("settings.pid must be a PidParams")
         if not isinstance(self.estimator, EstimatorParams):
             raise ValueError("settings.estimator must be an EstimatorParams")
-
-    def friction_params(self) -> FrictionCompensationParams:
-        return FrictionCompensationParams(
-            kappa=self.kappa, x1max_m=self.x1max_m, accel_threshold_mps2=self.accel_threshold_mps2,
-            correction_min=self.correction_min, correction_max=self.correction_max,
-            stuck_velocity_mps=self.stuck_velocity_mps, stuck_motion_m=self.stuck_motion_m,
-            stuck_dwell_s=self.stuck_dwell_s, breakaway_error_m=self.breakaway_error_m,
-            breakaway_reference_velocity_mps=self.breakaway_reference_velocity_mps)
 
 
 def _gains(cylinder: CylinderParams, settings: ControllerSettings) -> tuple[float, float, float]:
@@ -134,4 +118,4 @@ def build_controller(name: str, cylinder: CylinderParams,
     law = builder(cylinder, settings)
     if not settings.friction_compensation:
         return law
-    return FrictionCompensation(law, cylinder, settings.friction_params(), estimator=build_estimator_for(settings))
+    return FrictionCompensation(law, cylinder, settings.friction, estimator=build_estimator_for(settings))

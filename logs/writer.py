@@ -28,7 +28,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Protocol, Sequence
+from typing import Protocol, Self, Sequence
 
 from logs.mcap_sink import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S, McapSink, RunHeader, check_header
 from logs.record import CanFrame, CycleRecord, Event, LoopStats
@@ -108,7 +108,7 @@ def _make_header(
 
 
 class _WriterBase:
-    """Shared: time stamps and the context manager."""
+    """Shared: opening, time stamps and the context manager."""
 
     _t0_ns: int
 
@@ -117,6 +117,21 @@ class _WriterBase:
 
     def close(self) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
+
+    @classmethod
+    def open(
+        cls,
+        path: str | os.PathLike,
+        config_yaml: str,
+        calibration: dict,
+        version: str,
+        metadata: dict,
+        *,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
+        compression: str = "zstd",
+    ) -> Self:
+        return cls(_make_header(path, config_yaml, calibration, version, metadata, chunk_size, flush_interval_s, compression))
 
     def __enter__(self):
         return self
@@ -154,21 +169,6 @@ class LogWriter(_WriterBase):
         os.close(read_fd)
         self._send_blocking(FRAME.pack(KIND_OPEN, len(raw := header.to_json()), 0) + raw)
         os.set_blocking(self._fd, False)
-
-    @classmethod
-    def open(
-        cls,
-        path: str | os.PathLike,
-        config_yaml: str,
-        calibration: dict,
-        version: str,
-        metadata: dict,
-        *,
-        chunk_size: int = DEFAULT_CHUNK_SIZE,
-        flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
-        compression: str = "zstd",
-    ) -> "LogWriter":
-        return cls(_make_header(path, config_yaml, calibration, version, metadata, chunk_size, flush_interval_s, compression))
 
     @property
     def failed(self) -> str | None:
@@ -279,21 +279,6 @@ class InProcessLogWriter(_WriterBase):
         except OSError as exc:
             raise ValueError(f"cannot create log {header.path}: {exc.strerror}") from None
         self._add = self._sink.add
-
-    @classmethod
-    def open(
-        cls,
-        path: str | os.PathLike,
-        config_yaml: str,
-        calibration: dict,
-        version: str,
-        metadata: dict,
-        *,
-        chunk_size: int = DEFAULT_CHUNK_SIZE,
-        flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
-        compression: str = "zstd",
-    ) -> "InProcessLogWriter":
-        return cls(_make_header(path, config_yaml, calibration, version, metadata, chunk_size, flush_interval_s, compression))
 
     @property
     def failed(self) -> str | None:

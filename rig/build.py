@@ -6,6 +6,7 @@ import math
 from typing import Any
 
 from controllers.estimator import EstimatorParams, build_estimator
+from controllers.friction import FrictionCompensationParams
 from controllers.pid import PidParams
 from controllers.registry import ControllerSettings, build_controller, build_trajectory
 from controllers.types import Controller, CylinderParams, Trajectory, ValveLayout
@@ -86,8 +87,7 @@ def controller(config: cfg.RigConfig) -> Controller:
     settings = ControllerSettings(
         poles=tuple(c.poles),
         friction_compensation=c.friction_compensation,
-        kappa=c.kappa,
-        x1max_m=c.x1max_m,
+        friction=FrictionCompensationParams(kappa=c.kappa, x1max_m=c.x1max_m),
         mu=c.mu,
         eta=c.eta,
         q=c.q,

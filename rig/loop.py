@@ -17,7 +17,7 @@ from typing import Callable, Protocol, Sequence
 
 from controllers.types import Command, Controller, Reference, State, Trajectory
 from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopState, LoopStats
-from rig.clock import Clock, SimulatedClock
+from rig.clock import Clock
 from rig.estimation import StateEstimation
 from rig.rig_io import RigIO, RigIOError, Sample
 from rig.safety import SafetySupervisor
@@ -178,7 +178,6 @@ class RigLoop:
         n_cycles = int(round(settings.duration_s / period)) + 1
         clock, io, sink = self.clock, self.io, self.sink
         perf = time.perf_counter
-        simulated = isinstance(clock, SimulatedClock)
         consecutive_overruns = 0
         self.controller.reset()
         self.safety.reset()
@@ -202,9 +201,10 @@ class RigLoop:
             record, frames, trip = self._cycle(first_cycle + k, t, deadline, lateness)
             # The cycle's own work on the wall clock (even when the loop's clock is simulated),
             # without the wait for the devices' answers (that is I/O: the frame ages show it).
-            compute = perf() - started - self._sensor_wait_s
-            record.compute_s = compute
-            overrun = clock.now() + (compute if simulated else 0.0) > deadline + period
+            elapsed = perf() - started
+            record.compute_s = elapsed - self._sensor_wait_s
+            # On either clock: the cycle, waits included, ran past the next slot.
+            overrun = woke + elapsed > deadline + period
             if overrun:
                 self._overruns += 1
                 consecutive_overruns += 1

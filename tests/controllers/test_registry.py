@@ -2,6 +2,8 @@ import dataclasses
 
 import pytest
 
+from controllers.friction import FrictionCompensationParams
+
 from controllers.feedback_linearisation import (
     FeedbackLinearisation5Port, FeedbackLinearisationTwoValve, Simplified5Port, SimplifiedTwoValve,
 )
@@ -53,7 +55,7 @@ def test_layout_mismatch_is_refused(name, cylinder):
 
 
 def test_friction_compensation_wraps_and_pid_follows_the_layout():
-    law = build_controller("eq19", FIVE, ControllerSettings(friction_compensation=True, kappa=50.0))
+    law = build_controller("eq19", FIVE, ControllerSettings(friction_compensation=True, friction=FrictionCompensationParams(kappa=50.0)))
     assert isinstance(law, FrictionCompensation) and isinstance(law.inner, Simplified5Port)
     assert law.params.kappa == 50.0
     assert build_controller("pid", TWO).layout is ValveLayout.TWO_THREE_PORT
@@ -63,7 +65,7 @@ def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="negative real part"):
         ControllerSettings(poles=(-1.0, 2.0, -3.0))
     with pytest.raises(ValueError, match="contain 1"):
-        ControllerSettings(correction_max=0.5)
+        ControllerSettings(friction=FrictionCompensationParams(correction_max=0.5))
     with pytest.raises(ValueError, match="q must be"):
         build_controller("eq17", TWO, ControllerSettings(q=0.0))
     with pytest.raises(ValueError, match="mu"):
