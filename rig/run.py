@@ -115,8 +115,10 @@ def _final_stats(loop: RigLoop, report) -> LoopStats:
 def _stop_on_signals(stop: StopRequest, restore: bool) -> Iterator[None]:
     """SIGINT/SIGTERM request a stop; the loop takes the safe path itself.
 
-    A second Ctrl-C only repeats the request. The command line keeps the handlers
-    until the process exits (restore=False), so a late signal cannot cut the log's close.
+    A second Ctrl-C only repeats the request. With restore=False (the command line)
+    the signals are ignored once the run is safe and its log closed: Python resets its
+    own handlers to the default while the interpreter shuts down, and a late Ctrl-C
+    there would otherwise kill the process with the signal instead of the trip's exit code.
     """
 
     def handler(signum: int, _frame: Any) -> None:
@@ -126,9 +128,8 @@ def _stop_on_signals(stop: StopRequest, restore: bool) -> Iterator[None]:
     try:
         yield
     finally:
-        if restore:
-            for sig, old in previous.items():
-                signal.signal(sig, old)
+        for sig, old in previous.items():
+            signal.signal(sig, old if restore else signal.SIG_IGN)
 
 
 class _Progress:

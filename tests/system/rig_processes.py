@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import selectors
 import subprocess
 import sys
@@ -21,10 +22,11 @@ def rig_argv(*args: str) -> list[str]:
     return [sys.executable, "-m", "rig.cli", *args]
 
 
-def start_emulator(ns: NetNs, config: Path = UDP_CONFIG, *args: str, ready_timeout_s: float = 30.0) -> subprocess.Popen:
-    """The emulator, once it has said it is ready (its first line of output)."""
-    proc = ns.popen(rig_argv("emulate", str(config), *args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                    text=True, cwd=ROOT)
+def start_emulator(ns: NetNs, config: Path = UDP_CONFIG, *args: str, ready_timeout_s: float = 30.0,
+                   prefix: Sequence[str] = ()) -> subprocess.Popen:
+    """The emulator, once it has said it is ready (its first line of output); prefix: e.g. chrt/taskset."""
+    proc = ns.popen([*prefix, *rig_argv("emulate", str(config), *args)], stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE, text=True, cwd=ROOT)
     line = _read_line(proc, ready_timeout_s)
     if "ready" not in line:
         proc.kill()
@@ -79,8 +81,29 @@ def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
     return proc.stdout.readline()
 
 
+def realtime_prefix(cpu: int) -> list[str]:
+    """SCHED_FIFO and one CPU for a peer process, where chrt and taskset exist (else nothing)."""
+    import shutil
+
+    if os.geteuid() != 0 or not (shutil.which("chrt") and shutil.which("taskset")):
+        return []
+    return ["chrt", "-f", "40", "taskset", "-c", str(cpu)]
+
+
 def overrides(items: Sequence[str]) -> list[str]:
     out: list[str] = []
     for item in items:
         out += ["--set", item]
     return out
+
+
+class HostProcesses:
+    """The NetNs interface without a namespace: for SocketCAN, where the kernel bus is shared."""
+
+    def popen(self, argv: Sequence[str], **kwargs) -> subprocess.Popen:
+        return subprocess.Popen(list(argv), **kwargs)
+
+    def run(self, argv: Sequence[str], timeout: float = 60.0, **kwargs) -> subprocess.CompletedProcess:
+        kwargs.setdefault("capture_output", True)
+        kwargs.setdefault("text", True)
+        return subprocess.run(list(argv), timeout=timeout, **kwargs)

@@ -20,7 +20,7 @@ from rig.config import load_config
 from rig.simulate import simulate
 from tests.system.netns import NetNs
 from tests.system.rig_processes import (
-    UDP_CONFIG, overrides, run_rig, start_emulator, start_rig, stop, wait_for_log_growth,
+    UDP_CONFIG, overrides, realtime_prefix, run_rig, start_emulator, start_rig, stop, wait_for_log_growth,
 )
 
 pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow]
@@ -49,12 +49,18 @@ def max_difference(run: tuple[np.ndarray, np.ndarray], sim: tuple[np.ndarray, np
     return float(np.max(np.abs(x - np.interp(t, *sim))))
 
 
+# Real time on a 2-core VM: the rig and the emulator each get a CPU and SCHED_FIFO where granted,
+# as a commissioning engineer would run them (the loop reports what it was refused).
+RIG_REALTIME = ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true"]
+
+
 def track(netns: NetNs, tmp_path: Path, sets: list[str], lockstep: bool) -> tuple[dict, float]:
     flag = ["--lockstep"] if lockstep else []
-    emulator = start_emulator(netns, UDP_CONFIG, *flag, *overrides(sets))
+    emulator = start_emulator(netns, UDP_CONFIG, *flag, *overrides(sets), prefix=realtime_prefix(cpu=0))
     try:
         log = tmp_path / "run.mcap"
-        result = run_rig(netns, log, *overrides(sets + [f"loop.lockstep={str(lockstep).lower()}"]), "--quiet")
+        rig_sets = sets + [f"loop.lockstep={str(lockstep).lower()}"] + ([] if lockstep else RIG_REALTIME)
+        result = run_rig(netns, log, *overrides(rig_sets), "--quiet")
     finally:
         stop(emulator)
     assert result.returncode == 0, result.stderr
@@ -64,8 +70,8 @@ def track(netns: NetNs, tmp_path: Path, sets: list[str], lockstep: bool) -> tupl
 REAL_TIME_CASES = [
     pytest.param([], id="eq16"),
     pytest.param(FRICTION_COMPENSATED, id="eq16_fc_fs45_fc20", marks=pytest.mark.xfail(
-        reason="known open: with stick-slip a skipped or late cycle moves the breakaway; seen 0.9-5.6 mm "
-               "from the simulation (bound 2 mm) depending on machine load", strict=False)),
+        reason="known open: with stick-slip, one VM stall of 5-6 ms near a breakaway moves the run 2-4 mm "
+               "from the simulation (bound 2 mm); passed 6 of 7 times with SCHED_FIFO and pinning", strict=False)),
 ]
 
 
@@ -138,9 +144,6 @@ def test_stuck_encoder_trips_the_following_error(netns: NetNs, tmp_path: Path) -
     assert "following error" in result.stderr
 
 
-@pytest.mark.xfail(reason="known open bug: under pytest the second signal, 50 ms after the first, ends the "
-                          "rig process by the signal (rc -2/-15) although the trip and the log are right; "
-                          "not reproduced from a shell (rc 1)", strict=False)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signals_stop_safe_and_close_the_log(netns: NetNs, tmp_path: Path, sig: signal.Signals) -> None:
     emulator = start_emulator(netns)

@@ -1,0 +1,41 @@
+"""`rig run` against `rig emulate` over real SocketCAN vcan0 (inside User-mode Linux).
+
+    ../shared/tools/uml-vcan/run -- .venv/bin/python -m pytest -m vcan tests/system
+
+The guest has one slow CPU (system calls ~30x dearer), so this proves the SocketCAN
+path — kernel filters, timestamps, NMT/heartbeat bring-up, the safe stop — at a
+250 Hz loop with loose bounds; it is no timing measurement.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from logs.reader import read_run
+from tests.system.rig_processes import ROOT, HostProcesses, overrides, run_rig, start_emulator, stop
+
+pytestmark = [pytest.mark.system, pytest.mark.vcan]
+
+VCAN_CONFIG = ROOT / "configs" / "emulator-vcan.yaml"
+SLOW_GUEST = ["loop.period_s=0.004", "loop.sensor_wait_s=0.003", "safety.stale_cycles=25",
+              "safety.heartbeat_timeout_s=1.0", "emulator.heartbeat_timeout_s=1.0"]
+
+
+def test_rig_run_over_vcan(tmp_path: Path) -> None:
+    if not Path("/sys/class/net/vcan0").exists():
+        pytest.skip("no vcan0 here (run inside ../shared/tools/uml-vcan/run)")
+    host = HostProcesses()
+    emulator = start_emulator(host, VCAN_CONFIG, *overrides(SLOW_GUEST), ready_timeout_s=120)
+    try:
+        log = tmp_path / "vcan.mcap"
+        result = run_rig(host, log, *overrides(SLOW_GUEST), "--quiet", config=VCAN_CONFIG, timeout_s=300)
+    finally:
+        stop(emulator)
+    assert result.returncode == 0, result.stderr
+    assert result.summary["trips"] == []
+    assert result.summary["max_abs_error_m"] < 0.02            # loose: a 250 Hz loop on a slow guest
+    run = read_run(log)
+    assert run.complete and len(run.cycles["t_s"]) > 400
+    assert run.frames.to_can_frames(), "raw frames with kernel timestamps are logged"
