@@ -1,8 +1,8 @@
 """Loop timing against the emulator: full loop vs a bare loop with the same wait, same run.
 
-Makes a private network namespace, starts `rig emulate` in it (udp_multicast),
-then, inside the namespace, alternates a bare loop (the WallClock's
-sleep-then-spin wait and nothing else) with the full `rig run` loop, at 1 kHz
+Makes a private network namespace and, inside it, alternates a bare loop (the WallClock's
+sleep-then-spin wait and nothing else) with the full `rig run` loop against a
+fresh `rig emulate` (udp_multicast; pinned to CPU 0, the loop to CPU 1), at 1 kHz
 and 2 kHz, with SCHED_FIFO, pinning, mlockall and the GC frozen where granted.
 Prints lateness median / p99 / p99.9 of both, their ratios, and compute time.
 
@@ -53,7 +53,17 @@ def full_loop(period_s: float, seconds: float, rt: bool) -> tuple[np.ndarray, np
         sets += ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true",
                  "loop.realtime.gc=frozen"]
     config = load_config(CONFIG, sets + ["logging.directory=" + os.environ.get("BENCH_LOG_DIR", "/tmp")])
-    outcome = run(config, progress=False)
+    # A fresh emulator per run: the piston rests at -0.5 m where the paper's cosine starts.
+    prefix = ["chrt", "-f", "40", "taskset", "-c", "0"] if rt else []
+    emulator = subprocess.Popen([*prefix, sys.executable, "-m", "rig.cli", "emulate", str(CONFIG),
+                                 "--set", f"loop.period_s={period_s}"], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    emulator.stdout.readline()
+    try:
+        outcome = run(config, progress=False)
+    finally:
+        emulator.terminate()
+        emulator.wait(10)
     records = outcome.result.records
     return (np.array([r.lateness_s for r in records]), np.array([r.compute_s for r in records]),
             outcome.summary | {"trip": outcome.trip})
@@ -114,17 +124,9 @@ def main() -> None:
     from tests.system.netns import network_namespace
 
     with network_namespace("rigbench") as ns:
-        emulator = ns.popen([sys.executable, "-m", "rig.cli", "emulate", str(CONFIG)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        emulator.stdout.readline()
-        time.sleep(0.5)
-        try:
-            argv = [sys.executable, str(Path(__file__).resolve()), "--inner", "--seconds", str(args.seconds)]
-            argv += ["--no-rt"] if args.no_rt else []
-            done = ns.run(argv, timeout=30 * args.seconds + 120, capture_output=True, text=True, cwd=ROOT)
-        finally:
-            emulator.terminate()
-            emulator.wait(10)
+        argv = [sys.executable, str(Path(__file__).resolve()), "--inner", "--seconds", str(args.seconds)]
+        argv += ["--no-rt"] if args.no_rt else []
+        done = ns.run(argv, timeout=30 * args.seconds + 120, capture_output=True, text=True, cwd=ROOT)
         if done.returncode != 0:
             print(done.stderr)
             raise SystemExit(done.returncode)
