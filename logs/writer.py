@@ -107,6 +107,9 @@ def _make_header(
     return header
 
 
+PUSH_EVERY_BYTES = 4096   # ~10 cycles of records and frames
+
+
 class _WriterBase:
     """Shared: opening, time stamps and the context manager."""
 
@@ -191,7 +194,11 @@ class LogWriter(_WriterBase):
             can = pack_can(record.t_s, record.cycle, frames)
             backlog += FRAME.pack(KIND_CAN, len(can), t_ns)
             backlog += can
-        self._push()
+        # One pipe write per PUSH_EVERY_BYTES, not per cycle: a syscall that wakes the writer
+        # process each cycle costs more than packing the record. Kept small, so a SIGKILL
+        # of the rig loses only the last few milliseconds.
+        if len(backlog) >= PUSH_EVERY_BYTES:
+            self._push()
 
     def write_event(self, event: Event) -> None:
         self._queue(KIND_EVENT, self._log_time(event.t_s), pack_event(event))
