@@ -11,7 +11,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from logs.record import Event, LoopStats
+from logs.record import LoopState, Event, LoopStats
 
 # A cylinder counts as stuck while it moves slower than this although the
 # reference asks for more than this (stick-slip, a valve dead band, friction).
@@ -84,6 +84,11 @@ def summarize(
     """
     if "t_s" not in cycles:
         raise ValueError("summarize needs the per-cycle column 't_s'")
+    if "state" in cycles:
+        # Only tracking cycles count: the closing record that carries the safe command is not one.
+        tracking = np.asarray(cycles["state"]) == int(LoopState.RUN)
+        if not tracking.all():
+            cycles = {name: np.asarray(column)[tracking] for name, column in cycles.items()}
     t_s = np.asarray(cycles["t_s"], dtype=np.float64)
     n = int(t_s.size)
     col = lambda name: _column(cycles, name, n)  # noqa: E731

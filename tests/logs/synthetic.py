@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopStats
+from logs.record import LoopState, CanFrame, CycleRecord, Event, EventLevel, LoopStats
 
 PERIOD_S = 1e-3
 
@@ -24,6 +24,7 @@ def make_record(i: int, rng: np.random.Generator) -> CycleRecord:
         else:
             raise TypeError(f"synthetic data has no generator for {f.name}: {f.type}")
     values["cycle"] = i
+    values["state"] = int(LoopState.RUN)   # a tracking cycle (summaries count only those)
     values["t_s"] = i * PERIOD_S
     if i % 5 == 0:
         values["true_position_m"] = math.nan  # nan must survive too

@@ -165,3 +165,20 @@ def test_signals_stop_safe_and_close_the_log(netns: NetNs, tmp_path: Path, sig: 
     assert control & 1 == 0 and setpoint == 0.0
     run = read_run(log)
     assert run.complete and len(run.cycles["t_s"]) > 500
+
+
+def test_a_system_run_log_reports_and_converts_to_rerun(netns: NetNs, tmp_path: Path) -> None:
+    from logs.report import report
+    from logs.rerun_convert import save_rrd
+    from tests.logs.test_logs_rerun import rrd_rows
+
+    summary, _ = track(netns, tmp_path, [], lockstep=True)
+    log = tmp_path / "run.mcap"
+    from_log = report(log)
+    for key in ("max_abs_error_m", "rms_error_m", "frames_lost", "overruns", "cycles"):
+        assert from_log[key] == pytest.approx(summary[key], rel=1e-9), key
+    rows = rrd_rows(save_rrd(log, tmp_path / "run.rrd"))
+    cycles = int(np.sum(read_run(log).cycles["state"] == int(LoopState.RUN)))
+    assert rows[("/error/position", "Scalars:scalars")] >= cycles
+    assert rows[("/events", "TextLog:text")] == len(read_run(log).events)
+    assert any(entity.startswith("/view/") for entity, _ in rows)
