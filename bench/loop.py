@@ -48,7 +48,8 @@ def full_loop(period_s: float, seconds: float, rt: bool) -> tuple[np.ndarray, np
 
     # The paper's cosine (starts where the piston rests, at -0.5 m), then hold its end.
     sets = [f"loop.period_s={period_s}", f"trajectory.hold_s={max(0.0, seconds - 2.0)}", "logging.enabled=true",
-            "loop.sensor_wait_s=" + str(0.6 * period_s)]
+            "loop.sensor_wait_s=" + str(0.7 * period_s),
+            f"safety.stale_cycles={round(0.01 / period_s)}"]   # the same 10 ms staleness limit at every rate
     if rt:
         sets += ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true",
                  "loop.realtime.gc=frozen"]
