@@ -51,12 +51,18 @@ def _is_missing(position: float | None) -> bool:
     return position is None or position != position
 
 
+GAP_PERIODS = 5   # a longer gap between samples restarts the observer instead of extrapolating
+
+
 class TrackingObserver:
     """Constant-acceleration observer; gains by Ackermann for a triple pole at exp(-bandwidth T)."""
 
     def __init__(self, params: EstimatorParams = EstimatorParams()) -> None:
         self.params = params
         self._l1, self._l2, self._l3 = observer_gains(params.sample_period_s, params.bandwidth_rad_s)
+        # Beyond a few periods the constant-acceleration prediction is worthless and dangerous:
+        # 50 m/s^2 of estimation noise held over a 100 ms stall would claim 5 m/s.
+        self._max_gap_s = GAP_PERIODS * params.sample_period_s
         self.reset()
 
     def reset(self, position_m: float | None = None) -> None:
@@ -74,6 +80,8 @@ class TrackingObserver:
             return self._p, self._v, self._a
         if self._t is not None:
             dt = t_s - self._t
+            if dt > self._max_gap_s:
+                return self._restart_after_gap(t_s, dt, position_m)
             if dt > 0.0:  # predict to t (a non-increasing t only corrects)
                 self._p += (self._v + 0.5 * self._a * dt) * dt
                 self._v += self._a * dt
@@ -84,6 +92,17 @@ class TrackingObserver:
             self._p += self._l1 * residual
             self._v += self._l2 * residual
             self._a += self._l3 * residual
+        return self._p, self._v, self._a
+
+    def _restart_after_gap(self, t_s: float, dt: float, position_m: float | None) -> tuple[float, float, float]:
+        """After a gap (stalled loop, lost frames): velocity from the two positions, acceleration unknown (0)."""
+        self._t = t_s
+        self._a = 0.0
+        if _is_missing(position_m):
+            self._p += self._v * dt
+        else:
+            self._v = (float(position_m) - self._p) / dt
+            self._p = float(position_m)
         return self._p, self._v, self._a
 
 

@@ -71,3 +71,15 @@ def test_constant_velocity_after_reset_is_tracked_without_bias():
     for n in range(1, 1000):
         p, v, a = observer.update(n * T, round(0.2 * n * T / Q) * Q)
     assert v == pytest.approx(0.2, abs=2e-4) and abs(a) < 0.05
+
+
+def test_a_long_gap_restarts_instead_of_extrapolating_the_acceleration():
+    observer = TrackingObserver(EstimatorParams(sample_period_s=T))
+    observer.reset(0.0)
+    for n in range(1, 200):                       # a hard start: 20 m/s^2 for 0.2 s, v ends near 4 m/s
+        observer.update(n * T, 10.0 * (n * T) ** 2)
+    t_last, x_last = 199 * T, 10.0 * (199 * T) ** 2
+    gap = 0.1                                     # the loop stalls 100 ms; the piston has stopped meanwhile
+    _, v, a = observer.update(t_last + gap, x_last + 0.05)
+    assert a == 0.0
+    assert abs(v) < 1.0                           # from the two positions (~0.5 m/s), not 4 + 20 * 0.1 = 6 m/s
