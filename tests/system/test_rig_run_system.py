@@ -50,8 +50,11 @@ def max_difference(run: tuple[np.ndarray, np.ndarray], sim: tuple[np.ndarray, np
 
 
 # Real time on a 2-core VM: the rig and the emulator each get a CPU and SCHED_FIFO where granted,
-# as a commissioning engineer would run them (the loop reports what it was refused).
-RIG_REALTIME = ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true"]
+# as a commissioning engineer would run them (the loop reports what it was refused). The VM still
+# stalls a vCPU for up to ~10 ms now and then, which can silence the emulator for 10 cycles: the
+# staleness limit here is 25 ms instead of the default 10.
+RIG_REALTIME = ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true",
+                "safety.stale_cycles=25"]
 
 
 def track(netns: NetNs, tmp_path: Path, sets: list[str], lockstep: bool) -> tuple[dict, float]:
@@ -104,9 +107,9 @@ def last_valve_command(log: Path) -> tuple[int, float]:
 
 
 def test_emulator_killed_mid_run_trips_on_staleness_and_ends_safe(netns: NetNs, tmp_path: Path) -> None:
-    emulator = start_emulator(netns)
+    emulator = start_emulator(netns, prefix=realtime_prefix(cpu=0))
     log = tmp_path / "killed.mcap"
-    rig = start_rig(netns, log, "--duration", "20")
+    rig = start_rig(netns, log, "--duration", "20", *overrides(RIG_REALTIME))
     try:
         wait_for_log_growth(log)
         time.sleep(1.5)
@@ -135,9 +138,9 @@ def test_trajectory_beyond_soft_limits_is_refused(netns: NetNs, tmp_path: Path) 
 
 
 def test_stuck_encoder_trips_the_following_error(netns: NetNs, tmp_path: Path) -> None:
-    emulator = start_emulator(netns, UDP_CONFIG, "--fault", "stuck_encoder_after_s=0.5")
+    emulator = start_emulator(netns, UDP_CONFIG, "--fault", "stuck_encoder_after_s=0.5", prefix=realtime_prefix(cpu=0))
     try:
-        result = run_rig(netns, tmp_path / "stuck.mcap")
+        result = run_rig(netns, tmp_path / "stuck.mcap", *overrides(RIG_REALTIME))
     finally:
         stop(emulator)
     assert result.returncode == 1
@@ -146,9 +149,9 @@ def test_stuck_encoder_trips_the_following_error(netns: NetNs, tmp_path: Path) -
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signals_stop_safe_and_close_the_log(netns: NetNs, tmp_path: Path, sig: signal.Signals) -> None:
-    emulator = start_emulator(netns)
+    emulator = start_emulator(netns, prefix=realtime_prefix(cpu=0))
     log = tmp_path / f"{sig.name}.mcap"
-    rig = start_rig(netns, log, "--duration", "20")
+    rig = start_rig(netns, log, "--duration", "20", *overrides(RIG_REALTIME))
     try:
         wait_for_log_growth(log)
         time.sleep(1.5)
