@@ -79,13 +79,27 @@ def _parse(buffer: bytearray, session: _Session) -> int:
     return pos
 
 
+def _step_aside() -> None:
+    """Give up any real-time standing inherited from the loop: the loop comes first, the pipe absorbs our delays.
+
+    A child inherits SCHED_FIFO and CPU affinity; at the loop's own priority on its CPU this
+    process would hold the CPU through a chunk's compression while the loop waits to wake.
+    """
+    for step_aside in (
+        lambda: os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0)),
+        lambda: os.sched_setaffinity(0, range(os.cpu_count() or 1)),
+        lambda: os.nice(10),
+    ):
+        try:
+            step_aside()
+        except (OSError, AttributeError, ValueError):
+            pass  # not granted: the writer still works, only less politely
+
+
 def run(read_fd: int, status_fd: int, parent_pid: int) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    try:
-        os.nice(10)  # the loop comes first on a small machine; the pipe absorbs our delays
-    except OSError:
-        pass
+    _step_aside()
     status = mmap.mmap(status_fd, STATUS_SIZE)
     session = _Session(status)
     buffer = bytearray()

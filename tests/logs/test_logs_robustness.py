@@ -174,3 +174,30 @@ def test_full_disk_sets_failed_and_keeps_earlier_data(tiny_disk, writer_class):
     run = read_run(path)
     assert 0 < run.n_cycles < i
     np.testing.assert_array_equal(run.cycles["cycle"], np.arange(run.n_cycles))
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_FIFO"), reason="no SCHED_FIFO on this platform")
+def test_writer_process_gives_up_inherited_real_time_priority(tmp_path):
+    """Started by a SCHED_FIFO loop pinned to a CPU, the writer must not compete with it at that priority."""
+    script = (
+        "import os, sys, time\n"
+        "try:\n"
+        "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))\n"
+        "    os.sched_setaffinity(0, {0})\n"
+        "except OSError as exc:\n"
+        "    print('refused', exc); sys.exit(0)\n"
+        "from logs.writer import LogWriter\n"
+        f"writer = LogWriter.open({str(tmp_path / 'rt.mcap')!r}, 'a: 1\\n', {{}}, 'rt', {{}})\n"
+        "for _ in range(100):\n"
+        "    if os.sched_getscheduler(writer.pid) == os.SCHED_OTHER and len(os.sched_getaffinity(writer.pid)) > 1: break\n"
+        "    time.sleep(0.05)\n"
+        "print(os.sched_getscheduler(writer.pid), sorted(os.sched_getaffinity(writer.pid)))\n"
+        "writer.close()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    if done.stdout.startswith("refused"):
+        pytest.skip(f"SCHED_FIFO not granted here: {done.stdout.strip()}")
+    policy, cpus = done.stdout.strip().split(" ", 1)
+    assert int(policy) == os.SCHED_OTHER
+    assert eval(cpus) == sorted(os.sched_getaffinity(0))   # every CPU this test may use, not the loop's one
