@@ -144,6 +144,9 @@ class _Progress:
         self._lost = 0
         self._overruns = 0
         self._live = None
+        # numpy's first percentile costs ~6 ms (lazy set-up): pay it now, not as a stall one second into
+        # the run (on the paper's cosine that is the velocity reversal, where stick-slip is most sensitive).
+        np.percentile(np.zeros(self.every), (50, 99))
 
     def cycle(self, record: CycleRecord) -> None:
         self._lateness.append(record.lateness_s)
@@ -169,7 +172,7 @@ class _Progress:
 
     def _flush(self, record: CycleRecord) -> None:
         lateness = np.array(self._lateness)
-        p50, p99, worst = np.percentile(lateness, 50), np.percentile(lateness, 99), lateness.max()
+        (p50, p99), worst = np.percentile(lateness, (50, 99)), lateness.max()
         if self.writer is not None:
             self.writer.write_stats(LoopStats(
                 t_s=record.t_s, cycles=record.cycle, overruns=self._overruns, frames_lost=self._lost,
