@@ -326,6 +326,7 @@ class HeartbeatMonitor:
     def start(self) -> None:
         """(Re)start the watch: a node unheard for its timeout from now is missing."""
         self._started_s = self._clock()
+        self._quiet_until_s = -math.inf
 
     def subscriptions(self) -> Mapping[int, Handler]:
         return dict.fromkeys(self._role_of_id, self._on_heartbeat)
@@ -336,7 +337,10 @@ class HeartbeatMonitor:
         if state == NmtState.BOOT_UP:
             if self._last_seen[role] is not None:
                 self._rebooted.add(role)
+                self._quiet_until_s = -math.inf
             self._boots[role] += 1
+        elif self.require_operational and state != NmtState.OPERATIONAL:
+            self._quiet_until_s = -math.inf
         self._state[role] = state
         self._last_seen[role] = self._clock()
 
@@ -346,6 +350,8 @@ class HeartbeatMonitor:
     def check(self, now_s: float | None = None) -> list[HeartbeatFault]:
         """Faults now; empty when every watched node is alive (a reboot is reported once)."""
         now = self._clock() if now_s is None else now_s
+        if now < self._quiet_until_s:
+            return []   # the loop asks every cycle; nothing can have expired yet
         faults = []
         for role, timeout in self.timeouts_s.items():
             node, seen = self._node_ids[role], self._last_seen[role]
@@ -360,6 +366,12 @@ class HeartbeatMonitor:
             if self.require_operational and self._state[role] not in (NmtState.OPERATIONAL, NmtState.BOOT_UP):
                 faults.append(HeartbeatFault(role, node, "not_operational", now - seen))
         self._rebooted.clear()
+        if not faults:
+            # Silent until the first heartbeat could expire (a newer one only moves that later).
+            self._quiet_until_s = min(
+                (seen if seen is not None else self._started_s) + self.timeouts_s[role]
+                for role, seen in self._last_seen.items()
+            )
         return faults
 
 

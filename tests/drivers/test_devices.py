@@ -182,6 +182,30 @@ def test_heartbeat_monitor_reports_missing_late_and_reboot(protocol: Protocol) -
     assert monitor.status("encoder").boot_count == 1 and monitor.status("encoder").state == NmtState.BOOT_UP
 
 
+def test_heartbeat_monitor_quiet_window_hides_nothing(protocol: Protocol) -> None:
+    """check() skips its scan while no heartbeat can have expired; a reboot or a state change still shows at once."""
+    now = [0.0]
+    monitor = HeartbeatMonitor(protocol, {"encoder": 0.25, "valve_a": 0.5}, clock=lambda: now[0],
+                               require_operational=True)
+    router = FrameRouter(protocol)
+    router.attach(monitor)
+    side = DeviceSide(protocol)
+    router.dispatch(side.heartbeat("encoder", NmtState.OPERATIONAL))
+    router.dispatch(side.heartbeat("valve_a", NmtState.OPERATIONAL))
+    assert monitor.check() == []                       # quiet until 0.25 s (the encoder's timeout)
+    now[0] = 0.1
+    router.dispatch(side.boot_up("valve_a"))           # inside the quiet window
+    assert {(f.role, f.kind) for f in monitor.check()} == {("valve_a", "rebooted")}
+    router.dispatch(side.heartbeat("valve_a", NmtState.PRE_OPERATIONAL))
+    assert {(f.role, f.kind) for f in monitor.check()} == {("valve_a", "not_operational")}
+    router.dispatch(side.heartbeat("valve_a", NmtState.OPERATIONAL))
+    assert monitor.check() == []
+    now[0] = 0.2499
+    assert monitor.check() == []
+    now[0] = 0.2501                                    # the encoder's last heartbeat was at 0.0
+    assert {(f.role, f.kind) for f in monitor.check()} == {("encoder", "late")}
+
+
 def test_devices_follow_configured_node_ids(virtual_channel: str) -> None:
     protocol = Protocol(NodeIds(encoder=0x11, pressures=0x21, valve_a=0x41, valve_b=0x42))
     frames: list[can.Message] = []
