@@ -56,6 +56,7 @@ class CycleRecord:
     # timing
     lateness_s: float = 0.0
     compute_s: float = 0.0
+    io_out_s: float = 0.0           # part of compute_s spent in the sending I/O calls (SYNC, setpoints)
     age_encoder_s: float = NAN
     age_pressure_s: float = NAN
     age_valve_s: float = NAN

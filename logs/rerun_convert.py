@@ -65,6 +65,7 @@ FIELD_SERIES: dict[str, Series] = {
     "acceleration_mps2": Series("acceleration/estimate", "estimate [m/s^2]", _MEAS),
     "lateness_s": Series("timing/lateness", "lateness [s]", _OTHER),
     "compute_s": Series("timing/compute", "compute [s]", _MEAS),
+    "io_out_s": Series("timing/io_out", "of which sending I/O [s]", _REF),
 }
 ERROR_SERIES = Series("error/position", "position - theta1 [m]", _OTHER)
 EVENT_MARKERS = Series("position/events", "events", (0, 0, 0))

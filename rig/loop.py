@@ -227,11 +227,13 @@ class RigLoop:
         return None
 
     def _cycle(self, cycle: int, t: float, deadline: float, lateness: float) -> tuple[CycleRecord, Sequence[CanFrame], str | None]:
-        io = self.io
+        io, perf = self.io, time.perf_counter
+        triggering = perf()
         io.trigger(cycle, deadline)                                              # 1
-        waiting = time.perf_counter()
+        waiting = perf()
         sample = io.collect(cycle, deadline + self.settings.sensor_wait_s)        # 2
-        self._sensor_wait_s = time.perf_counter() - waiting
+        self._sensor_wait_s = perf() - waiting
+        io_out = waiting - triggering
         collected = self.clock.now()
         state = self.estimation.estimate(deadline - self._t0, sample)            # 3
         reference = self.trajectory.sample(t)
@@ -242,14 +244,17 @@ class RigLoop:
             or self.safety.check(state, reference, sample.fresh_position, sample.fresh_pressure,
                                  self.estimation.needs_pressures)
         )                                                                         # 5
+        sending = perf()
         if trip is None:
             sent = self.safety.clamp(command.spool_m)
             io.send(sent, deadline)                                               # 6
         else:
             io.make_safe()
             sent = tuple(0.0 for _ in command.spool_m)
+        io_out += perf() - sending
         requested = getattr(self.controller, "requested_spool_m", command.spool_m)
         record = _record(cycle, t, reference, state, sample, requested, command, sent, lateness, collected)
+        record.io_out_s = io_out
         return record, sample.frames, trip                                        # 7 (by the caller)
 
     def _log_safe_command(self, state: LoopState) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from logs.record import LoopState
@@ -110,3 +112,34 @@ def test_late_wakeup_skips_missed_cycles_instead_of_bursting() -> None:
     assert any(e.kind == "overrun.skip" for e in sink.events)
     late = [r for r in result.records if r.lateness_s > 0]
     assert len(late) == 1 and late[0].lateness_s == pytest.approx(0.5e-3)
+
+
+class SlowSendIO(FakeIO):
+    """Its sending calls take a known minimum time (a slow transport)."""
+
+    SEND_S = 2e-4
+
+    def trigger(self, cycle: int, now_s: float) -> None:
+        super().trigger(cycle, now_s)
+        _busy(self.SEND_S)
+
+    def send(self, spool_m: tuple[float, ...], now_s: float) -> None:
+        super().send(spool_m, now_s)
+        _busy(self.SEND_S)
+
+
+def _busy(seconds: float) -> None:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+def test_compute_splits_out_the_time_of_the_sending_io_calls() -> None:
+    clock = SimulatedClock()
+    loop, _ = make_loop(io=SlowSendIO(clock), clock=clock)
+    records = loop.run().records
+    for record in records:
+        assert record.io_out_s >= 2 * SlowSendIO.SEND_S        # SYNC trigger + setpoint send
+        assert record.compute_s >= record.io_out_s              # part of the cycle's own work
+    plain, _ = make_loop()
+    assert all(r.io_out_s < 2 * SlowSendIO.SEND_S for r in plain.run().records[10:])
