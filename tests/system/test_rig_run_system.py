@@ -61,6 +61,7 @@ def track(netns: NetNs, tmp_path: Path, sets: list[str], lockstep: bool) -> tupl
     flag = ["--lockstep"] if lockstep else []
     emulator = start_emulator(netns, UDP_CONFIG, *flag, *overrides(sets), prefix=realtime_prefix(cpu=0))
     try:
+        tmp_path.mkdir(parents=True, exist_ok=True)
         log = tmp_path / "run.mcap"
         rig_sets = sets + [f"loop.lockstep={str(lockstep).lower()}"] + ([] if lockstep else RIG_REALTIME)
         result = run_rig(netns, log, *overrides(rig_sets), "--quiet")
@@ -70,19 +71,41 @@ def track(netns: NetNs, tmp_path: Path, sets: list[str], lockstep: bool) -> tupl
     return result.summary, max_difference(logged_positions(log), simulated_positions(sets))
 
 
-REAL_TIME_CASES = [
-    pytest.param([], id="eq16"),
-    pytest.param(FRICTION_COMPENSATED, id="eq16_fc_fs45_fc20", marks=pytest.mark.xfail(
-        reason="known open: with stick-slip, one VM stall of 5-6 ms near a breakaway moves the run 2-4 mm "
-               "from the simulation (bound 2 mm); passed 6 of 7 times with SCHED_FIFO and pinning", strict=False)),
-]
+REAL_TIME_CASES = [pytest.param([], id="eq16"), pytest.param(FRICTION_COMPENSATED, id="eq16_fc_fs45_fc20")]
+STALL_AGE_S = 5e-3       # an encoder frame older than this: the emulator or the loop was held up
+REAL_TIME_ATTEMPTS = 3
+
+
+def timing_stall(log: Path, period_s: float = 1e-3) -> str | None:
+    """Why this run's timing was not the loop's own (a VM stall), or None when every slot ran on time.
+
+    The bound compares a run with the ideal-timed simulation; a vCPU held for several
+    milliseconds near a stick-slip breakaway moves the cylinder by millimetres, physically,
+    so such a run says nothing about the loop and is repeated (the lockstep test covers logic).
+    """
+    run = read_run(log)
+    tracking = run.cycles["state"] == int(LoopState.RUN)
+    t, age = run.cycles["t_s"][tracking], run.cycles["age_encoder_s"][tracking]
+    skipped = int(np.sum(np.round(np.diff(t) / period_s) - 1))
+    if skipped:
+        return f"{skipped} slot(s) skipped after late wake-ups"
+    if np.nanmax(age) > STALL_AGE_S:
+        return f"encoder frame {np.nanmax(age) * 1e3:.1f} ms old at t = {t[np.nanargmax(age)]:.3f} s"
+    return None
 
 
 @pytest.mark.parametrize("sets", REAL_TIME_CASES)
 def test_real_time_run_tracks_like_the_simulation(netns: NetNs, tmp_path: Path, sets: list[str]) -> None:
-    summary, difference = track(netns, tmp_path, sets, lockstep=False)
-    assert summary["trips"] == []
-    assert difference < 2e-3, f"run vs simulate differ by {difference * 1e3:.3f} mm"
+    stalls = []
+    for attempt in range(REAL_TIME_ATTEMPTS):
+        summary, difference = track(netns, tmp_path / f"attempt{attempt}", sets, lockstep=False)
+        assert summary["trips"] == []
+        stall = timing_stall(tmp_path / f"attempt{attempt}" / "run.mcap")
+        if stall is None:
+            assert difference < 2e-3, f"run vs simulate differ by {difference * 1e3:.3f} mm with clean timing"
+            return
+        stalls.append(f"{stall} ({difference * 1e3:.2f} mm)")
+    pytest.fail(f"no run with clean timing in {REAL_TIME_ATTEMPTS} attempts: " + "; ".join(stalls))
 
 
 @pytest.mark.parametrize("sets", [[], FRICTION_COMPENSATED], ids=["eq16", "eq16_fc_fs45_fc20"])
