@@ -34,6 +34,7 @@ SUMMARY_KEYS = (
     "compute_p50_s",
     "compute_p99_s",
     "overruns",
+    "slots_skipped",
     "frames_lost",
     "bus_load",
     "trips",
@@ -58,6 +59,12 @@ def _finite_or_none(value: float) -> float | None:
 def _nan_stat(values: np.ndarray, fn) -> float | None:
     finite = values[np.isfinite(values)]
     return _finite_or_none(fn(finite)) if finite.size else None
+
+
+def _slots_skipped(cycles: Mapping[str, np.ndarray]) -> int:
+    """Cycle numbers the loop left out after late wake-ups (it skips to the current slot, never bursts)."""
+    numbers = np.asarray(cycles.get("cycle", ()), dtype=np.int64)
+    return int(np.sum(np.clip(np.diff(numbers) - 1, 0, None))) if numbers.size > 1 else 0
 
 
 def _cycle_durations(t_s: np.ndarray) -> np.ndarray:
@@ -126,6 +133,7 @@ def summarize(
         "compute_p50_s": _nan_stat(compute, lambda v: np.percentile(v, 50)),
         "compute_p99_s": _nan_stat(compute, lambda v: np.percentile(v, 99)),
         "overruns": int(np.sum(np.asarray(cycles["overrun"], dtype=bool))) if "overrun" in cycles else 0,
+        "slots_skipped": _slots_skipped(cycles),
         "frames_lost": int(np.sum(np.asarray(cycles["frames_missing"]))) if "frames_missing" in cycles else 0,
         "bus_load": _nan_stat(bus_loads, np.mean),
         "trips": trips,

@@ -69,6 +69,19 @@ class StopRequest:
             self.reason = reason
 
 
+def slots_missed(woke_s: float, deadline_s: float, period_s: float) -> tuple[int, float]:
+    """(slots to skip, lateness in the slot that runs) for a wake-up at woke_s.
+
+    Woken a whole period late or more (a VM stall), the loop skips to the current slot
+    instead of running the missed ones back to back: hold, never burst.
+    """
+    lateness = woke_s - deadline_s
+    if lateness < period_s:
+        return 0, lateness
+    skipped = int(lateness // period_s)
+    return skipped, lateness - skipped * period_s
+
+
 class RigLoop:
     def __init__(
         self,
@@ -185,15 +198,13 @@ class RigLoop:
         while k < n_cycles:
             deadline = start + k * period
             woke = clock.wait_until(deadline)
-            lateness = woke - deadline
-            if lateness >= period:
-                # Woken a whole period late (VM stall): skip to the current slot, don't burst.
-                skipped = int(lateness // period)
+            skipped, lateness = slots_missed(woke, deadline, period)
+            if skipped:
                 self._overruns += skipped
-                self._event(EventLevel.WARNING, "overrun.skip", f"woke {lateness * 1e3:.2f} ms late: skipped {skipped} cycle(s)")
+                self._event(EventLevel.WARNING, "overrun.skip",
+                            f"woke {(woke - deadline) * 1e3:.2f} ms late: skipped {skipped} cycle(s)")
                 k += skipped
                 deadline = start + k * period
-                lateness = woke - deadline
                 if k >= n_cycles:
                     break
             t = k * period

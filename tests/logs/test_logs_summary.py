@@ -62,9 +62,16 @@ def test_figures_match_the_construction():
     assert s["compute_p99_s"] == pytest.approx(2e-5)
     assert s["overruns"] == 10
     assert s["frames_lost"] == 12
+    assert s["slots_skipped"] == 0
     assert s["bus_load"] == pytest.approx(0.3)
     assert s["trips"] == ["following error too large"]
     json.dumps(s, allow_nan=False)  # valid JSON: no nan anywhere
+
+
+def test_skipped_slots_are_counted_from_the_cycle_numbers():
+    columns = _columns()
+    columns["cycle"] = np.concatenate([np.arange(100), np.arange(103, N + 3)])   # 3 slots left out once
+    assert summarize(columns, 1e-3)["slots_skipped"] == 3
 
 
 def test_missing_figures_are_none_not_nan():

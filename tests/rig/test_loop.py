@@ -9,7 +9,7 @@ import pytest
 from logs.record import LoopState
 from rig.clock import SimulatedClock
 from rig.estimation import TruthEstimation
-from rig.loop import LoopSettings, RigLoop, StopRequest
+from rig.loop import LoopSettings, RigLoop, StopRequest, slots_missed
 from rig.safety import SafetyLimits, SafetySupervisor
 from tests.rig.fakes import FakeIO, MemorySink, ProportionalLaw, RampTrajectory
 
@@ -112,6 +112,17 @@ def test_late_wakeup_skips_missed_cycles_instead_of_bursting() -> None:
     assert any(e.kind == "overrun.skip" for e in sink.events)
     late = [r for r in result.records if r.lateness_s > 0]
     assert len(late) == 1 and late[0].lateness_s == pytest.approx(0.5e-3)
+    from logs.summary import summarize
+    columns = {name: [getattr(r, name) for r in result.records] for name in ("cycle", "t_s", "state")}
+    assert summarize(columns, None)["slots_skipped"] == 3
+
+
+@pytest.mark.parametrize("late_s, expected", [
+    (0.0, (0, 0.0)), (0.9e-3, (0, 0.9e-3)), (1.0e-3, (1, 0.0)), (3.5e-3, (3, 0.5e-3)),
+])
+def test_slots_missed_holds_instead_of_bursting(late_s: float, expected: tuple[int, float]) -> None:
+    skipped, lateness = slots_missed(late_s, 0.0, 1e-3)
+    assert skipped == expected[0] and lateness == pytest.approx(expected[1], abs=1e-9)
 
 
 class SlowSendIO(FakeIO):
