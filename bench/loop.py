@@ -3,10 +3,10 @@
 Makes a private network namespace and, inside it, alternates a bare loop (the WallClock's
 sleep-then-spin wait and nothing else) with the full `rig run` loop against a
 fresh `rig emulate` (udp_multicast; pinned to CPU 0, the loop to CPU 1), at 1 kHz
-and 2 kHz, with SCHED_FIFO, pinning, mlockall and the GC frozen where granted.
+and 2 kHz (and 2 kHz with a shorter sensor wait), with SCHED_FIFO, pinning, mlockall and the GC frozen where granted.
 Prints lateness median / p99 / p99.9 of both, their ratios, and compute time.
 
-    .venv/bin/python bench/loop.py [--seconds 10] [--no-rt]
+    .venv/bin/python bench/loop.py [--seconds 12] [--pairs 6] [--no-rt]
 """
 
 from __future__ import annotations
@@ -29,27 +29,33 @@ import numpy as np  # noqa: E402
 CONFIG = ROOT / "configs" / "emulator-udp.yaml"
 
 
-def bare_loop(period_s: float, seconds: float, spin_s: float) -> np.ndarray:
+def bare_loop(period_s: float, seconds: float, spin_s: float) -> tuple[list[float], int]:
+    """The full loop's wait and its skip rule (a wake-up a period late runs the current slot), no work."""
     from rig.clock import WallClock
+    from rig.loop import slots_missed
 
     clock = WallClock(spin_s=spin_s)
     n = int(seconds / period_s)
-    lateness = np.empty(n)
+    lateness, skipped = [], 0
     start = clock.now() + period_s
-    for k in range(n):
+    k = 0
+    while k < n:
         deadline = start + k * period_s
-        lateness[k] = clock.wait_until(deadline) - deadline
-    return lateness
+        missed, late = slots_missed(clock.wait_until(deadline), deadline, period_s)
+        skipped += missed
+        k += missed + 1
+        lateness.append(late)
+    return lateness, skipped
 
 
-def full_loop(period_s: float, seconds: float, rt: bool) -> tuple[np.ndarray, np.ndarray, dict]:
+def full_loop(period_s: float, seconds: float, wait_fraction: float, rt: bool) -> dict:
     from rig.config import load_config
     from rig.run import run
 
-    # The paper's cosine (starts where the piston rests, at -0.5 m), then hold its end.
+    # The paper's cosine (starts where the piston rests, at -0.5 m), then hold its end. The staleness
+    # limit is the system tests' 25 ms: a VM stall of ~10 ms must not end the measurement.
     sets = [f"loop.period_s={period_s}", f"trajectory.hold_s={max(0.0, seconds - 2.0)}", "logging.enabled=true",
-            "loop.sensor_wait_s=" + str(0.7 * period_s),
-            f"safety.stale_cycles={round(0.01 / period_s)}"]   # the same 10 ms staleness limit at every rate
+            f"loop.sensor_wait_s={wait_fraction * period_s}", f"safety.stale_cycles={round(0.025 / period_s)}"]
     if rt:
         sets += ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true",
                  "loop.realtime.gc=frozen"]
@@ -66,66 +72,90 @@ def full_loop(period_s: float, seconds: float, rt: bool) -> tuple[np.ndarray, np
         emulator.terminate()
         emulator.wait(10)
     records = outcome.result.records
-    return (np.array([r.lateness_s for r in records]), np.array([r.compute_s for r in records]),
-            outcome.summary | {"trip": outcome.trip})
+    column = lambda name: [getattr(r, name) for r in records]  # noqa: E731
+    return {"lateness": column("lateness_s"), "compute": column("compute_s"), "io_out": column("io_out_s"),
+            "received": sum(column("frames_received")), "missing": sum(column("frames_missing")),
+            "skipped": outcome.summary["slots_skipped"], "trip": outcome.trip}
 
 
-def inner(seconds: float, rt: bool) -> None:
+# (rate [Hz], sensor wait as a fraction of the period): the issue's two rates, and at 2 kHz a shorter
+# wait, which trades lateness for frames the emulator answers too late.
+VARIANTS = ((1000, 0.7), (2000, 0.7), (2000, 0.5))
+
+
+def inner(seconds: float, pairs: int, rt: bool) -> None:
     from rig.clock import apply_realtime
 
-    results = {}
-    for hz in (1000, 2000):
+    results = {"variants": [], "notes": []}
+    for hz, wait_fraction in VARIANTS:
         period = 1.0 / hz
         if rt:
-            report = apply_realtime(True, 50, 1, True, "frozen")
-            results.setdefault("notes", []).extend(report.notes)
-        bare_runs, full_runs, compute_runs, trips = [], [], [], []
-        for _ in range(2):   # alternate, so both see the same machine noise
-            bare_runs.append(bare_loop(period, seconds / 2, 2.0e-4 if hz == 1000 else 1.5e-4))
-            lateness, compute, summary = full_loop(period, seconds / 2, rt)
-            full_runs.append(lateness)
-            compute_runs.append(compute)
-            trips.append(summary["trip"])
-        results[hz] = {
-            "bare": np.concatenate(bare_runs).tolist(), "full": np.concatenate(full_runs).tolist(),
-            "compute": np.concatenate(compute_runs).tolist(), "trips": trips,
-        }
+            results["notes"] += apply_realtime(True, 50, 1, True, "frozen").notes
+        bare, full = [], []
+        for _ in range(pairs):   # alternate, so both see the same machine noise
+            lateness, skipped = bare_loop(period, seconds / pairs, 2.0e-4 if hz == 1000 else 1.5e-4)
+            bare.append({"lateness": lateness, "skipped": skipped})
+            full.append(full_loop(period, seconds / pairs, wait_fraction, rt))
+        results["variants"].append({"hz": hz, "wait": wait_fraction, "bare": bare, "full": full})
     print(json.dumps(results))
 
 
-def table(results: dict) -> None:
-    def pct(a, q):
-        return float(np.percentile(a, q)) * 1e6
+def _pct(a, q) -> float:
+    return float(np.percentile(a, q)) * 1e6
 
-    print("lateness (us) and compute (us); full = rig run vs emulator over udp_multicast, bare = same wait, no work")
-    print(f"{'rate':>6s} {'loop':>5s} {'cycles':>7s} {'p50':>7s} {'p99':>7s} {'p99.9':>8s} {'max':>8s}")
-    for hz in ("1000", "2000"):
-        r = results[hz]
-        bare, full, compute = np.array(r["bare"]), np.array(r["full"]), np.array(r["compute"])
-        for name, a in (("bare", bare), ("full", full)):
-            print(f"{hz:>6s} {name:>5s} {len(a):7d} {pct(a, 50):7.1f} {pct(a, 99):7.1f} {pct(a, 99.9):8.1f} {a.max() * 1e6:8.0f}")
-        ratio = [pct(full, q) / max(pct(bare, q), 1e-3) for q in (50, 99, 99.9)]
-        print(f"{hz:>6s} ratio full/bare: p50 {ratio[0]:.2f}  p99 {ratio[1]:.2f}  p99.9 {ratio[2]:.2f}")
-        print(f"{hz:>6s} compute: p50 {pct(compute, 50):.1f}  p99 {pct(compute, 99):.1f}  max {compute.max() * 1e6:.0f}"
-              f"   trips: {r['trips']}")
-    if results.get("notes"):
+
+def table(results: dict) -> None:
+    pairs = len(results["variants"][0]["bare"])
+    print(f"lateness [us]: full = `rig run` against `rig emulate` over udp_multicast in a private netns, "
+          f"bare = the same wait doing nothing; {pairs} alternating pairs per row")
+    print("(a wake-up a period late or more skips to the current slot in both loops: 'skipped' counts those slots)")
+    print(f"{'rate':>6s} {'wait':>5s} {'loop':>5s} {'cycles':>7s} {'p50':>7s} {'p99':>7s} {'p99.9':>8s} {'max':>8s} {'skipped':>8s}")
+    for v in results["variants"]:
+        hz, wait = v["hz"], v["wait"]
+        bare_runs = v["bare"]
+        bare = np.concatenate([np.array(b["lateness"]) for b in bare_runs])
+        full_runs = v["full"]
+        full = np.concatenate([np.array(f["lateness"]) for f in full_runs])
+        for name, a, runs in (("bare", bare, bare_runs), ("full", full, full_runs)):
+            print(f"{hz:6d} {wait:5.2f} {name:>5s} {len(a):7d} {_pct(a, 50):7.1f} {_pct(a, 99):7.1f} "
+                  f"{_pct(a, 99.9):8.1f} {a.max() * 1e6:8.0f} {sum(r['skipped'] for r in runs):8d}")
+        ratio = [_pct(full, q) / max(_pct(bare, q), 1e-3) for q in (50, 99, 99.9)]
+        per_pair = [(_pct(b["lateness"], 99), _pct(f["lateness"], 99)) for b, f in zip(bare_runs, full_runs)]
+        ratios = [f / max(b, 1e-3) for b, f in per_pair]
+        print(f"{'':13s} ratio full/bare: p50 {ratio[0]:.2f}  p99 {ratio[1]:.2f}  p99.9 {ratio[2]:.2f}   "
+              f"p99 ratio, median of pairs: {np.median(ratios):.2f}")
+        print(f"{'':13s} p99 per pair, bare/full: " + "  ".join(f"{b:.1f}/{f:.1f}" for b, f in per_pair))
+        compute = np.concatenate([np.array(f["compute"]) for f in full_runs])
+        io_out = np.concatenate([np.array(f["io_out"]) for f in full_runs])
+        print(f"{'':13s} compute p50/p99: total {_pct(compute, 50):.1f}/{_pct(compute, 99):.1f}  "
+              f"sending I/O {_pct(io_out, 50):.1f}/{_pct(io_out, 99):.1f}  "
+              f"the rest {_pct(compute - io_out, 50):.1f}/{_pct(compute - io_out, 99):.1f}")
+        received = sum(f["received"] for f in full_runs)
+        missing = sum(f["missing"] for f in full_runs)
+        trips = [f["trip"] for f in full_runs if f["trip"]]
+        print(f"{'':13s} frames answered too late: {100 * missing / max(1, received + missing):.2f} %   "
+              f"trips: {trips or 'none'}")
+    if results["notes"]:
         print("real-time options refused:", "; ".join(sorted(set(results["notes"]))))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10.0, help="seconds per loop kind and rate")
+    parser.add_argument("--seconds", type=float, default=12.0, help="seconds per loop kind and row")
+    parser.add_argument("--pairs", type=int, default=6, help="alternating bare/full pairs per row (the "
+                        "machine's noise comes in episodes of seconds: short pairs see the same episode)")
     parser.add_argument("--no-rt", action="store_true", help="no SCHED_FIFO / pinning / mlockall")
     parser.add_argument("--inner", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.inner:
-        inner(args.seconds, not args.no_rt)
+        inner(args.seconds, args.pairs, not args.no_rt)
         return
     sys.path.insert(0, str(ROOT))
     from tests.system.netns import network_namespace
 
     with network_namespace("rigbench") as ns:
-        argv = [sys.executable, str(Path(__file__).resolve()), "--inner", "--seconds", str(args.seconds)]
+        argv = [sys.executable, str(Path(__file__).resolve()), "--inner", "--seconds", str(args.seconds),
+                "--pairs", str(args.pairs)]
         argv += ["--no-rt"] if args.no_rt else []
         done = ns.run(argv, timeout=30 * args.seconds + 120, capture_output=True, text=True, cwd=ROOT)
         if done.returncode != 0:
