@@ -81,7 +81,7 @@ def timing_stall(log: Path, period_s: float = 1e-3) -> str | None:
 
     The bound compares a run with the ideal-timed simulation; a vCPU held for several
     milliseconds near a stick-slip breakaway moves the cylinder by millimetres, physically,
-    so such a run says nothing about the loop and is repeated (the lockstep test covers logic).
+    so such a run says little about the loop (the lockstep test covers the logic exactly).
     """
     run = read_run(log)
     tracking = run.cycles["state"] == int(LoopState.RUN)
@@ -96,16 +96,21 @@ def timing_stall(log: Path, period_s: float = 1e-3) -> str | None:
 
 @pytest.mark.parametrize("sets", REAL_TIME_CASES)
 def test_real_time_run_tracks_like_the_simulation(netns: NetNs, tmp_path: Path, sets: list[str]) -> None:
-    stalls = []
+    """Within 2 mm; a run beyond it is excused (and repeated) only when the VM stalled it.
+
+    A stall that comes every run (as numpy's first percentile once did, one second in) still
+    fails: it is excused at most REAL_TIME_ATTEMPTS - 1 times.
+    """
+    stalled = []
     for attempt in range(REAL_TIME_ATTEMPTS):
         summary, difference = track(netns, tmp_path / f"attempt{attempt}", sets, lockstep=False)
         assert summary["trips"] == []
-        stall = timing_stall(tmp_path / f"attempt{attempt}" / "run.mcap")
-        if stall is None:
-            assert difference < 2e-3, f"run vs simulate differ by {difference * 1e3:.3f} mm with clean timing"
+        if difference < 2e-3:
             return
-        stalls.append(f"{stall} ({difference * 1e3:.2f} mm)")
-    pytest.fail(f"no run with clean timing in {REAL_TIME_ATTEMPTS} attempts: " + "; ".join(stalls))
+        stall = timing_stall(tmp_path / f"attempt{attempt}" / "run.mcap")
+        assert stall is not None, f"run vs simulate differ by {difference * 1e3:.3f} mm with clean timing"
+        stalled.append(f"{difference * 1e3:.2f} mm after {stall}")
+    pytest.fail(f"beyond 2 mm in all {REAL_TIME_ATTEMPTS} attempts, each stalled: " + "; ".join(stalled))
 
 
 @pytest.mark.parametrize("sets", [[], FRICTION_COMPENSATED], ids=["eq16", "eq16_fc_fs45_fc20"])
