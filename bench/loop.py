@@ -54,8 +54,9 @@ def full_loop(period_s: float, seconds: float, wait_fraction: float, rt: bool) -
 
     # The paper's cosine (starts where the piston rests, at -0.5 m), then hold its end. The staleness
     # limit is the system tests' 25 ms: a VM stall of ~10 ms must not end the measurement.
-    sets = [f"loop.period_s={period_s}", f"trajectory.hold_s={max(0.0, seconds - 2.0)}", "logging.enabled=true",
-            f"loop.sensor_wait_s={wait_fraction * period_s}", f"safety.stale_cycles={round(0.025 / period_s)}"]
+    timing = [f"loop.period_s={period_s}", f"loop.sensor_wait_s={wait_fraction * period_s}"]  # both processes
+    sets = timing + [f"trajectory.hold_s={max(0.0, seconds - 2.0)}", "logging.enabled=true",
+                     f"safety.stale_cycles={round(0.025 / period_s)}"]
     if rt:
         sets += ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true",
                  "loop.realtime.gc=frozen"]
@@ -63,7 +64,7 @@ def full_loop(period_s: float, seconds: float, wait_fraction: float, rt: bool) -
     # A fresh emulator per run: the piston rests at -0.5 m where the paper's cosine starts.
     prefix = ["chrt", "-f", "40", "taskset", "-c", "0"] if rt else []
     emulator = subprocess.Popen([*prefix, sys.executable, "-m", "rig.cli", "emulate", str(CONFIG),
-                                 "--set", f"loop.period_s={period_s}"], cwd=ROOT,
+                                 *(arg for item in timing for arg in ("--set", item))], cwd=ROOT,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     emulator.stdout.readline()
     try:

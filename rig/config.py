@@ -205,6 +205,17 @@ class Loop(_Section):
     lockstep: bool = False
     realtime: Realtime = Realtime()
 
+    @model_validator(mode="after")
+    def _fits_the_period(self) -> "Loop":
+        period_us = self.period_s * 1e6
+        if self.sensor_wait_s >= self.period_s:
+            raise ValueError(f"sensor_wait_s: {self.sensor_wait_s * 1e6:g} us must be shorter than period_s "
+                             f"({period_us:g} us): the cycle's work comes after the wait")
+        if self.realtime.spin_s > self.period_s / 2:
+            raise ValueError(f"realtime.spin_s: {self.realtime.spin_s * 1e6:g} us is more than half of period_s "
+                             f"({period_us:g} us); spinning most of a period under SCHED_FIFO meets the kernel's RT throttle")
+        return self
+
 
 class Safety(_Section):
     soft_limits_m: tuple[float, float] = (-0.5, 0.5)

@@ -47,6 +47,9 @@ def test_overrides_reach_nested_keys() -> None:
         ("emulator.plant.mass_kg=0", "emulator.plant.mass_kg", "greater than 0"),
         ("emulator.plant.colour=red", "emulator.plant.colour", "unknown key"),
         ("trajectory.kind=spiral", "trajectory.kind", "'cosine'"),
+        ("loop.sensor_wait_s=0.001", "loop.sensor_wait_s", "shorter than period_s"),
+        ("loop.period_s=0.0005", "loop.sensor_wait_s", "shorter than period_s (500 us)"),
+        ("loop.realtime.spin_s=0.0006", "loop.realtime.spin_s", "RT throttle"),
     ],
 )
 def test_bad_values_name_the_key(override: str, key: str, why: str) -> None:
