@@ -51,7 +51,7 @@ def _is_missing(position: float | None) -> bool:
     return position is None or position != position
 
 
-GAP_PERIODS = 5   # a longer gap between samples restarts the observer instead of extrapolating
+GAP_PERIODS = 5   # longer without a position: stop extrapolating, restart on the next position
 
 
 class TrackingObserver:
@@ -71,38 +71,48 @@ class TrackingObserver:
         self._v = 0.0
         self._a = 0.0
         self._t: float | None = None
+        self._t_measured: float | None = None     # time and value of the last position taken in
+        self._p_measured = self._p
 
     def update(self, t_s: float, position_m: float | None) -> tuple[float, float, float]:
+        measured = not _is_missing(position_m)
         if not self._initialised:
-            if _is_missing(position_m):
-                return self._p, self._v, self._a
-            self._p, self._t, self._initialised = float(position_m), t_s, True
+            if measured:
+                self._p = self._p_measured = float(position_m)
+                self._t = self._t_measured = t_s
+                self._initialised = True
             return self._p, self._v, self._a
-        if self._t is not None:
-            dt = t_s - self._t
-            if dt > self._max_gap_s:
-                return self._restart_after_gap(t_s, dt, position_m)
-            if dt > 0.0:  # predict to t (a non-increasing t only corrects)
-                self._p += (self._v + 0.5 * self._a * dt) * dt
-                self._v += self._a * dt
-        if self._t is None or t_s > self._t:
+        if self._t is None:                       # reset with a position: it counts as measured now
+            self._t = self._t_measured = t_s
+        dt = t_s - self._t
+        if t_s - self._t_measured > self._max_gap_s:
+            return self._across_gap(t_s, dt, position_m)
+        if dt > 0.0:  # predict to t (a non-increasing t only corrects)
+            self._p += (self._v + 0.5 * self._a * dt) * dt
+            self._v += self._a * dt
             self._t = t_s
-        if not _is_missing(position_m):
+        if measured:
             residual = position_m - self._p
             self._p += self._l1 * residual
             self._v += self._l2 * residual
             self._a += self._l3 * residual
+            self._t_measured, self._p_measured = t_s, float(position_m)
         return self._p, self._v, self._a
 
-    def _restart_after_gap(self, t_s: float, dt: float, position_m: float | None) -> tuple[float, float, float]:
-        """After a gap (stalled loop, lost frames): velocity from the two positions, acceleration unknown (0)."""
-        self._t = t_s
+    def _across_gap(self, t_s: float, dt: float, position_m: float | None) -> tuple[float, float, float]:
+        """No position for more than a few periods (a stalled loop or device, lost frames).
+
+        The acceleration is not extrapolated (it is unknown: 0) and the velocity is held; the
+        first position after the gap restarts the observer with the mean velocity across it.
+        """
         self._a = 0.0
-        if _is_missing(position_m):
+        if dt > 0.0:
             self._p += self._v * dt
-        else:
-            self._v = (float(position_m) - self._p) / dt
+            self._t = t_s
+        if not _is_missing(position_m):
+            self._v = (float(position_m) - self._p_measured) / (t_s - self._t_measured)
             self._p = float(position_m)
+            self._t_measured, self._p_measured = t_s, float(position_m)
         return self._p, self._v, self._a
 
 

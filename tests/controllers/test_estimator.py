@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.estimator import EstimatorParams, SlidingPolyFit, TrackingObserver, observer_gains
+from controllers.estimator import GAP_PERIODS, EstimatorParams, SlidingPolyFit, TrackingObserver, observer_gains
 
 T, Q = 1e-3, 1e-6
 W = 0.5 * math.pi
@@ -83,3 +83,23 @@ def test_a_long_gap_restarts_instead_of_extrapolating_the_acceleration():
     _, v, a = observer.update(t_last + gap, x_last + 0.05)
     assert a == 0.0
     assert abs(v) < 1.0                           # from the two positions (~0.5 m/s), not 4 + 20 * 0.1 = 6 m/s
+
+
+def test_lost_positions_stop_the_extrapolation_and_restart_from_the_mean_velocity():
+    """The loop runs on, but the encoder is silent for 40 periods (a stalled device, lost frames)."""
+    observer = TrackingObserver(EstimatorParams(sample_period_s=T))
+    observer.reset(0.0)
+    for n in range(1, 200):                       # 20 m/s^2 for 0.2 s: the observer holds a ~ 20
+        observer.update(n * T, 10.0 * (n * T) ** 2)
+    t_last, x_last = 199 * T, 10.0 * (199 * T) ** 2
+    coasting = [observer.update(t_last + k * T, None) for k in range(1, 41)]
+    assert all(a == 0.0 for _, _, a in coasting[GAP_PERIODS:])
+    v_held = coasting[-1][1]
+    assert abs(v_held - 4.0) < 0.2                # held near the last estimate, not 4 + 20 * 0.04
+    x_back = x_last + 0.06                        # the piston went on at ~1.5 m/s meanwhile
+    _, v, a = observer.update(t_last + 41 * T, x_back)
+    assert v == pytest.approx(0.06 / (41 * T))    # the mean velocity across the silence
+    assert a == 0.0
+    for k in range(42, 60):                       # then it tracks again from there
+        _, v, _ = observer.update(t_last + k * T, x_back + (k - 41) * T * 1.5)
+    assert abs(v - 1.5) < 0.1
