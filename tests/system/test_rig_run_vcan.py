@@ -36,8 +36,9 @@ def test_rig_run_over_vcan(tmp_path: Path) -> None:
         stop(emulator)
     assert result.returncode == 0, result.stderr
     assert result.summary["trips"] == []
-    # The guest's timing is no measurement (simulate gives 1.7 mm at 250 Hz; runs here 5-22 mm):
-    # tracking only has to stay inside the following-error limit, which no trip already implies.
+    # The guest's timing is no measurement (it stalls 5-20 ms every few tens of ms; simulate gives
+    # 1.7 mm at 250 Hz, runs here 1.7-3.4 mm): tracking only has to stay inside the following-error
+    # limit, which no trip already implies.
     assert result.summary["max_abs_error_m"] < load_config(VCAN_CONFIG).safety.following_error_m
     run = read_run(log)
     assert run.complete and len(run.cycles["t_s"]) > 400
