@@ -42,6 +42,10 @@ class Plant:
         for v, valve in enumerate(params.valves):
             if valve.stuck_at_m is not None:
                 self.set_valve_stuck(v, valve.stuck_at_m)
+        if use_numba:
+            # Compile (or load numba's cache) now, on a scratch copy: a first advance in the loop
+            # would hold the emulator for ~0.3 s before it answers its first SYNC.
+            self._advance(self._y.copy(), self._packed, 0.0, 0.0, self.substep_s, 1)
 
     def _initial_vector(self, initial: PlantState) -> np.ndarray:
         p = self._packed

@@ -1,0 +1,211 @@
+"""CanRig (the rig's devices over CAN) against the emulator's node on python-can's `virtual` bus.
+
+The node runs in a thread on its own Bus of the same channel; a third Bus, the bystander,
+injects what a real bus can carry (an e-stop frame, an EMCY, a malformed or unknown frame)
+and watches what the rig sends. Timing is real but loose: nothing here measures it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Iterator
+
+import can
+import pytest
+
+from drivers.device_side import DeviceSide, SetpointFrame
+from drivers.protocol import Protocol
+from logs.record import LoopState
+from rig import build
+from rig.can_io import CanRig
+from rig.clock import WallClock
+from rig.config import RigConfig, load_config
+from rig.emulate import build_node, node_params, open_port
+from rig.loop import RigLoop, StopRequest
+from rig.rig_io import RigIOError
+from rig.run import can_rig
+from rig.safety import SafetySupervisor
+from rig.simulate import estimation_for_sensors
+from tests.rig.fakes import MemorySink
+
+CONFIG = Path(__file__).resolve().parents[2] / "configs" / "emulator-udp.yaml"
+_channels = itertools.count()
+WAIT_S = 5e-3   # a generous sensor wait: two threads share one interpreter here
+
+
+def virtual_config(*sets: str) -> RigConfig:
+    channel = f"can-io-{next(_channels)}"
+    return load_config(CONFIG, ["can.interface=virtual", f"can.channel={channel}", "can.bitrate=1000000",
+                                "safety.heartbeat_timeout_s=0.2", *sets])
+
+
+class Emulator:
+    """The emulator's node serving in a background thread until stopped."""
+
+    def __init__(self, config: RigConfig) -> None:
+        self.node = build_node(config, open_port(config, node_params(config)))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self.node.run, args=(self._stop.is_set,), daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.node.port.close()
+
+
+class Bystander:
+    """Another node on the bus: sends what the test wants, records what the rig sends."""
+
+    def __init__(self, config: RigConfig) -> None:
+        self.bus = can.Bus(**config.can.bus_kwargs())
+        self.side = DeviceSide(Protocol())
+
+    def send(self, msg: can.Message) -> None:
+        self.bus.send(msg)
+
+    def setpoints(self) -> list[SetpointFrame]:
+        seen = []
+        while (msg := self.bus.recv(0.0)) is not None:
+            frame = self.side.parse(msg)
+            if isinstance(frame, SetpointFrame):
+                seen.append(frame)
+        return seen
+
+
+@pytest.fixture
+def config() -> RigConfig:
+    return virtual_config()
+
+
+@pytest.fixture
+def emulator(config: RigConfig) -> Iterator[Emulator]:
+    emulator = Emulator(config)
+    yield emulator
+    emulator.stop()
+
+
+@pytest.fixture
+def bystander(config: RigConfig) -> Iterator[Bystander]:
+    bystander = Bystander(config)
+    yield bystander
+    bystander.bus.shutdown()
+
+
+@pytest.fixture
+def rig(config: RigConfig, emulator: Emulator) -> Iterator[CanRig]:
+    rig = can_rig(config)
+    rig.configure(time.perf_counter())
+    rig.arm(time.perf_counter())
+    yield rig
+    rig.make_safe()
+    rig.close()
+
+
+def cycle(rig: CanRig, n: int = 1):
+    """n SYNC cycles with the setpoint 0; the last cycle's Sample."""
+    for k in range(n):
+        rig.trigger(k, time.perf_counter())
+        sample = rig.collect(k, time.perf_counter() + WAIT_S)
+        rig.send((0.0,), time.perf_counter())
+    return sample
+
+
+def test_configure_finds_the_devices_and_each_sync_is_answered(rig: CanRig) -> None:
+    samples = [cycle(rig) for _ in range(20)]
+    answered = [s for s in samples if s.fresh_position and s.fresh_pressure]
+    assert len(answered) >= 15
+    assert answered[-1].position_m == pytest.approx(-0.5, abs=1e-3)     # where the emulated piston rests
+    assert rig.fault(time.perf_counter()) is None
+
+
+def test_an_estop_frame_is_a_fault(rig: CanRig, bystander: Bystander) -> None:
+    bystander.send(bystander.side.estop(source_node=0x05, reason=2))
+    cycle(rig, 3)
+    assert rig.fault(time.perf_counter()) == "e-stop frame from node 0x05 (reason 2)"
+
+
+def test_an_emcy_is_a_fault_naming_the_device(rig: CanRig, bystander: Bystander) -> None:
+    bystander.send(bystander.side.emcy("valve_a", 0x5000, error_register=0x01))
+    cycle(rig, 3)
+    assert rig.fault(time.perf_counter()) == "EMCY from valve_a (node 0x30): error code 0x5000"
+
+
+def test_a_silent_device_is_a_heartbeat_fault(rig: CanRig, emulator: Emulator) -> None:
+    cycle(rig, 3)
+    assert rig.fault(time.perf_counter()) is None
+    emulator.stop()
+    time.sleep(0.3)                                   # beyond safety.heartbeat_timeout_s = 0.2
+    cycle(rig)
+    fault = rig.fault(time.perf_counter())
+    assert fault is not None and fault.startswith("heartbeat of ") and " late for " in fault
+
+
+def test_malformed_and_unknown_frames_are_counted_and_harmless(rig: CanRig, bystander: Bystander) -> None:
+    protocol = Protocol()
+    bystander.send(can.Message(arbitration_id=protocol.ids.encoder, data=b"\x01\x02", is_extended_id=False))
+    bystander.send(can.Message(arbitration_id=0x555, data=b"\x00", is_extended_id=False))
+    cycle(rig, 3)
+    assert rig.health.wrong_dlc >= 1 and rig.health.unknown_id >= 1
+    assert rig.fault(time.perf_counter()) is None
+    samples = [cycle(rig) for _ in range(5)]
+    assert any(s.fresh_position for s in samples)
+
+
+def test_make_safe_disables_every_valve_at_zero(rig: CanRig, bystander: Bystander) -> None:
+    cycle(rig, 3)
+    bystander.setpoints()
+    rig.make_safe()
+    time.sleep(0.05)
+    last = bystander.setpoints()[-1]
+    assert last.setpoint_m == 0.0 and not last.enable
+
+
+def test_no_devices_is_one_line_naming_the_silent_nodes() -> None:
+    config = virtual_config()
+    rig = can_rig(config)
+    rig.settings = replace(rig.settings, boot_timeout_s=0.2)
+    with pytest.raises(RigIOError) as error:
+        rig.configure(time.perf_counter())
+    message = str(error.value)
+    assert "\n" not in message
+    assert "encoder (node 0x10)" in message and "pressures (node 0x20)" in message and "valve_a (node 0x30)" in message
+    rig.close()
+
+
+def test_loop_over_can_trips_on_an_estop_frame_and_ends_with_the_valve_disabled(
+    config: RigConfig, emulator: Emulator, bystander: Bystander,
+) -> None:
+    config = load_config(CONFIG, [*_overrides_of(config), "loop.period_s=0.004", "loop.sensor_wait_s=0.003",
+                                  "safety.following_error_m=0.5"])
+    sink = MemorySink()
+    loop = RigLoop(
+        io=can_rig(config), clock=WallClock(), controller=build.controller(config),
+        trajectory=build.trajectory(config), estimation=estimation_for_sensors(config),
+        safety=SafetySupervisor(build.safety_limits(config)), settings=build.loop_settings(config, build.trajectory(config), 2.0),
+        sink=sink, stop=StopRequest(),
+    )
+    timer = threading.Timer(0.4, lambda: bystander.send(bystander.side.estop(source_node=0x05, reason=1)))
+    timer.start()
+    try:
+        result = loop.run()
+    finally:
+        timer.cancel()
+        loop.io.close()
+    assert result.trip == "e-stop frame from node 0x05 (reason 1)"
+    assert result.final_state is LoopState.FAULT
+    assert 0.05 < result.records[-1].t_s < 1.0     # tripped by the frame sent 0.4 s after start, not at the end
+    time.sleep(0.05)
+    last = bystander.setpoints()[-1]
+    assert last.setpoint_m == 0.0 and not last.enable
+    assert [e.message.split(":")[0] for e in sink.events if e.kind in ("state", "trip")][-1] == "FAULT"
+
+
+def _overrides_of(config: RigConfig) -> list[str]:
+    can_section = config.can
+    return [f"can.interface={can_section.interface}", f"can.channel={can_section.channel}",
+            "can.bitrate=1000000", "safety.heartbeat_timeout_s=0.2"]
