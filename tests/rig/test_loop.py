@@ -154,3 +154,24 @@ def test_compute_splits_out_the_time_of_the_sending_io_calls() -> None:
         assert record.compute_s >= record.io_out_s              # part of the cycle's own work
     plain, _ = make_loop()
     assert all(r.io_out_s < 2 * SlowSendIO.SEND_S for r in plain.run().records[10:])
+
+
+class OverrunningIO(FakeIO):
+    """Every cycle's collect takes longer than the period (a device that answers too slowly)."""
+
+    def collect(self, cycle: int, wait_until_s: float):
+        _busy(1.2e-3)
+        return super().collect(cycle, wait_until_s)
+
+
+def test_consecutive_overruns_trip_when_configured_and_are_counted_otherwise() -> None:
+    clock = SimulatedClock()
+    loop, io = make_loop(io=OverrunningIO(clock), clock=clock, overrun_trip_after=3)
+    result = loop.run()
+    assert result.trip == "3 consecutive overruns (loop.overrun_trip_after = 3)"
+    assert result.final_state is LoopState.FAULT and len(result.records) == 3
+    assert all(r.overrun for r in result.records) and io.log[-1][0] == "safe"
+    clock = SimulatedClock()
+    counting, _ = make_loop(io=OverrunningIO(clock), clock=clock)
+    result = counting.run()
+    assert result.trip is None and result.overruns == len(result.records) == 101
