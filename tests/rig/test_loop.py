@@ -48,6 +48,16 @@ def test_no_command_before_arming_and_fresh_sensors() -> None:
     assert kinds.index("arm") < kinds.index("send")
 
 
+def test_a_sensor_missing_from_the_start_fails_arming_without_a_command() -> None:
+    clock = SimulatedClock()
+    io = FakeIO(clock, stale_after_cycle=0)          # the encoder never answers
+    loop, _ = make_loop(io=io, clock=clock)
+    result = loop.run()
+    assert result.trip == "devices: sensors not fresh within 2 s of arming (last: encoder missing, pressure fresh)"
+    assert result.final_state is LoopState.FAULT and result.records == []
+    assert "send" not in [kind for kind, _ in io.log] and io.log[-1][0] == "safe"
+
+
 def test_stale_encoder_trips_within_the_staleness_limit() -> None:
     clock = SimulatedClock()
     io = FakeIO(clock, stale_after_cycle=40)
