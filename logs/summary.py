@@ -171,7 +171,17 @@ def _format_value(key: str, value: object) -> tuple[str, str, str]:
         return label, f"{value * scale:.4g}", unit
     if isinstance(value, (list, tuple)):
         return label, "; ".join(map(str, value)) if value else "none", unit
+    if isinstance(value, Mapping):   # e.g. what the real-time options were granted
+        return label, ", ".join(f"{k.replace('_', ' ')} {_granted(v)}" for k, v in value.items()), unit
     return label, str(value), unit
+
+
+def _granted(value: object) -> str:
+    if value is None:
+        return "not asked"
+    if isinstance(value, bool):
+        return "yes" if value else "REFUSED"
+    return str(value)
 
 
 def format_summary(summary: Mapping[str, object]) -> str:

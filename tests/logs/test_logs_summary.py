@@ -116,3 +116,9 @@ def test_report_reads_max_spool_from_the_logged_config(tmp_path):
     assert figures["valve_saturated_fraction"] == pytest.approx(10 / 50)
     assert figures["trips"] == ["e-stop pressed"]
     assert figures["cycles"] == 50 and figures["log_complete"] and figures["version"] == "v1"
+
+
+def test_table_says_which_real_time_options_were_refused():
+    table = format_summary({"cycles": 3, "realtime": {"sched_fifo": True, "cpu_affinity": False,
+                                                      "memory_locked": None, "gc": "frozen"}})
+    assert "sched fifo yes, cpu affinity REFUSED, memory locked not asked, gc frozen" in table
