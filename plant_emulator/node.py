@@ -67,6 +67,7 @@ EMCY_HEARTBEAT_ERROR = 0x8130        # CiA 301: life guard error or heartbeat er
 EMCY_ERROR_RESET = 0x0000            # CiA 301: error reset / no error
 ERROR_REGISTER_COMMUNICATION = 0x11  # CiA 301 error register: generic error (bit 0) + communication (bit 4)
 _MIN_ADVANCE_S = 1.0e-6              # shorter real-time gaps wait for the next event
+STALE_SYNC_PERIODS = 2.0             # real time: a SYNC queued longer than this is not answered
 
 VALVE_ROLES = ("valve_a", "valve_b")
 _STATUS_MESSAGES = ("ValveA_Status", "ValveB_Status")
@@ -97,6 +98,7 @@ class NodeParams:
 class NodeStats:
     syncs_served: int = 0
     syncs_ignored: int = 0      # no device operational
+    syncs_stale: int = 0        # real time: queued too long to be worth an answer
     frames_sent: int = 0
     frames_dropped: int = 0     # drop fault
     setpoints: int = 0
@@ -302,6 +304,11 @@ class EmulatorNode:
     # -- frame handlers ------------------------------------------------------------------
     def _on_sync(self, values: Values, msg: can.Message) -> None:
         counter = int(values[0])
+        if not self.params.lockstep and _queued_s(msg) > STALE_SYNC_PERIODS * self.params.period_s:
+            # Held up (a stalled CPU) while SYNCs queued: answering each in turn would keep every
+            # answer behind, and the rig takes an answer at most one cycle late. Answer the newest.
+            self.stats.syncs_stale += 1
+            return
         if self.params.lockstep and self._model_origin_s is not None:
             if self._lockstep_primed:
                 self.plant.advance(self.params.period_s, self.commands())
@@ -447,9 +454,15 @@ class EmulatorNode:
     # -- reporting -------------------------------------------------------------------------------
     def summary(self) -> str:
         s = self.stats
-        return (f"{s.syncs_served} SYNCs served, {s.frames_sent} frames sent, {s.frames_dropped} dropped, "
+        return (f"{s.syncs_served} SYNCs served ({s.syncs_stale} too stale to answer), {s.frames_sent} frames sent, "
+                f"{s.frames_dropped} dropped, "
                 f"{self.health.frames_bad} bad frames, {s.heartbeat_trips} heartbeat trips, "
                 f"model t={self.plant.t_s:.3f} s")
+
+
+def _queued_s(msg: can.Message) -> float:
+    """How long a received frame waited for us (its receive timestamp is wall-clock time; 0: none)."""
+    return time.time() - msg.timestamp if msg.timestamp > 0.0 else 0.0
 
 
 def _signal_range(protocol: Protocol, message: str, signal: str) -> tuple[float, float]:

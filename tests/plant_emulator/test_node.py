@@ -216,6 +216,27 @@ def test_sync_answers_every_sensor_frame_with_its_counter(setup) -> None:
     assert s.rig.port.health.frames_bad == 0
 
 
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_a_sync_queued_beyond_two_periods_is_not_answered_in_real_time(setup, lockstep: bool) -> None:
+    """After a stall the node answers the newest SYNC, not the backlog (lockstep answers every one)."""
+    s = started(setup(lockstep=lockstep))
+    protocol = s.rig.protocol
+
+    def sync(counter: int, queued_s: float) -> can.Message:
+        return can.Message(arbitration_id=protocol.ids.sync, data=bytes((counter,)), is_extended_id=False,
+                           timestamp=time.time() - queued_s)
+
+    s.node.handle(sync(7, queued_s=5e-3))          # sat in the queue for five periods
+    encoder_answers = len([m for m in s.rig.receive() if m.arbitration_id == protocol.ids.encoder])
+    s.node.handle(sync(8, queued_s=0.5e-3))
+    s.rig.receive()
+    assert s.rig.encoder.fresh(8)
+    if lockstep:
+        assert encoder_answers == 1 and s.node.stats.syncs_stale == 0 and s.node.stats.syncs_served == 2
+    else:
+        assert encoder_answers == 0 and s.node.stats.syncs_stale == 1 and s.node.stats.syncs_served == 1
+
+
 def test_encoder_quantises_to_its_resolution(setup) -> None:
     s = started(setup(initial=replace(MID_STROKE, x1=0.123456789),
                       sensors=SensorParams(encoder_resolution_m=1e-5)))

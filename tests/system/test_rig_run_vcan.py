@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from logs.reader import read_run
+from logs.record import LoopState
 from rig.config import load_config
 from tests.system.rig_processes import ROOT, HostProcesses, overrides, run_rig, start_emulator, stop
 
@@ -41,5 +42,8 @@ def test_rig_run_over_vcan(tmp_path: Path) -> None:
     # limit, which no trip already implies.
     assert result.summary["max_abs_error_m"] < load_config(VCAN_CONFIG).safety.following_error_m
     run = read_run(log)
-    assert run.complete and len(run.cycles["t_s"]) > 400
+    tracking = run.cycles["state"] == int(LoopState.RUN)
+    # Every cycle the run made is in the log, to the trajectory's end (the guest's stalls skip slots).
+    assert run.complete and int(tracking.sum()) == result.summary["cycles"]
+    assert run.cycles["t_s"][tracking][-1] > 1.99
     assert run.frames.to_can_frames(), "raw frames with kernel timestamps are logged"
