@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 from tests.system.netns import NetNs
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -107,3 +109,23 @@ class HostProcesses:
         kwargs.setdefault("capture_output", True)
         kwargs.setdefault("text", True)
         return subprocess.run(list(argv), timeout=timeout, **kwargs)
+
+
+def timing_stall(log: Path, max_age_s: float, period_s: float = 1e-3, count_skips: bool = True) -> str | None:
+    """Why a run's timing was not the loop's own (a stalled CPU), or None when it ran on time.
+
+    Stalled: a slot skipped after a late wake-up (when count_skips), or an encoder frame
+    older than max_age_s when a cycle used it (the emulator or the loop was held up).
+    """
+    from logs.reader import read_run
+    from logs.record import LoopState
+
+    run = read_run(log)
+    tracking = run.cycles["state"] == int(LoopState.RUN)
+    t, age = run.cycles["t_s"][tracking], run.cycles["age_encoder_s"][tracking]
+    skipped = int(np.sum(np.round(np.diff(t) / period_s) - 1)) if t.size > 1 else 0
+    if count_skips and skipped:
+        return f"{skipped} slot(s) skipped after late wake-ups"
+    if age.size and np.nanmax(age) > max_age_s:
+        return f"encoder frame {np.nanmax(age) * 1e3:.1f} ms old at t = {t[np.nanargmax(age)]:.3f} s"
+    return None

@@ -20,7 +20,8 @@ from rig.config import load_config
 from rig.simulate import simulate
 from tests.system.netns import NetNs
 from tests.system.rig_processes import (
-    UDP_CONFIG, overrides, realtime_prefix, run_rig, start_emulator, start_rig, stop, wait_for_log_growth,
+    UDP_CONFIG, overrides, realtime_prefix, run_rig, start_emulator, start_rig, stop, timing_stall,
+    wait_for_log_growth,
 )
 
 pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow]
@@ -76,22 +77,9 @@ STALL_AGE_S = 5e-3       # an encoder frame older than this: the emulator or the
 REAL_TIME_ATTEMPTS = 3
 
 
-def timing_stall(log: Path, period_s: float = 1e-3) -> str | None:
-    """Why this run's timing was not the loop's own (a VM stall), or None when every slot ran on time.
-
-    The bound compares a run with the ideal-timed simulation; a vCPU held for several
-    milliseconds near a stick-slip breakaway moves the cylinder by millimetres, physically,
-    so such a run says little about the loop (the lockstep test covers the logic exactly).
-    """
-    run = read_run(log)
-    tracking = run.cycles["state"] == int(LoopState.RUN)
-    t, age = run.cycles["t_s"][tracking], run.cycles["age_encoder_s"][tracking]
-    skipped = int(np.sum(np.round(np.diff(t) / period_s) - 1))
-    if skipped:
-        return f"{skipped} slot(s) skipped after late wake-ups"
-    if np.nanmax(age) > STALL_AGE_S:
-        return f"encoder frame {np.nanmax(age) * 1e3:.1f} ms old at t = {t[np.nanargmax(age)]:.3f} s"
-    return None
+# The bound compares a run with the ideal-timed simulation; a vCPU held for several milliseconds near a
+# stick-slip breakaway moves the cylinder by millimetres, physically, so such a run says little about the
+# loop (the lockstep test covers the logic exactly).
 
 
 @pytest.mark.parametrize("sets", REAL_TIME_CASES)
@@ -107,7 +95,7 @@ def test_real_time_run_tracks_like_the_simulation(netns: NetNs, tmp_path: Path, 
         assert summary["trips"] == []
         if difference < 2e-3:
             return
-        stall = timing_stall(tmp_path / f"attempt{attempt}" / "run.mcap")
+        stall = timing_stall(tmp_path / f"attempt{attempt}" / "run.mcap", max_age_s=STALL_AGE_S)
         assert stall is not None, f"run vs simulate differ by {difference * 1e3:.3f} mm with clean timing"
         stalled.append(f"{difference * 1e3:.2f} mm after {stall}")
     pytest.fail(f"beyond 2 mm in all {REAL_TIME_ATTEMPTS} attempts, each stalled: " + "; ".join(stalled))

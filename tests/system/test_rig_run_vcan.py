@@ -16,7 +16,7 @@ import pytest
 from logs.reader import read_run
 from logs.record import LoopState
 from rig.config import load_config
-from tests.system.rig_processes import ROOT, HostProcesses, overrides, run_rig, start_emulator, stop
+from tests.system.rig_processes import ROOT, HostProcesses, overrides, run_rig, start_emulator, stop, timing_stall
 
 pytestmark = [pytest.mark.system, pytest.mark.vcan]
 
@@ -25,21 +25,40 @@ SLOW_GUEST = ["loop.period_s=0.004", "loop.sensor_wait_s=0.003", "safety.stale_c
               "safety.heartbeat_timeout_s=1.0", "emulator.heartbeat_timeout_s=1.0"]
 
 
-def test_rig_run_over_vcan(tmp_path: Path) -> None:
-    if not Path("/sys/class/net/vcan0").exists():
-        pytest.skip("no vcan0 here (run inside ../shared/tools/uml-vcan/run)")
+GUEST_STALL_S = 0.05   # an encoder frame this old: the guest held the emulator (seen: up to 180 ms)
+ATTEMPTS = 3
+
+
+def run_once(log: Path):
     host = HostProcesses()
     emulator = start_emulator(host, VCAN_CONFIG, *overrides(SLOW_GUEST), ready_timeout_s=120)
     try:
-        log = tmp_path / "vcan.mcap"
-        result = run_rig(host, log, *overrides(SLOW_GUEST), "--quiet", config=VCAN_CONFIG, timeout_s=300)
+        return run_rig(host, log, *overrides(SLOW_GUEST), "--quiet", config=VCAN_CONFIG, timeout_s=300)
     finally:
         stop(emulator)
-    assert result.returncode == 0, result.stderr
+
+
+def test_rig_run_over_vcan(tmp_path: Path) -> None:
+    """The SocketCAN path end to end; a trip is excused (and the run repeated) only after a guest stall.
+
+    The guest's timing is no measurement (it stalls 5-20 ms every few tens of ms, now and then
+    over 100 ms; simulate gives 1.7 mm at 250 Hz, runs here 1.3-7.8 mm): tracking only has to
+    stay inside the following-error limit, which no trip already implies.
+    """
+    if not Path("/sys/class/net/vcan0").exists():
+        pytest.skip("no vcan0 here (run inside ../shared/tools/uml-vcan/run)")
+    stalled = []
+    for attempt in range(ATTEMPTS):
+        log = tmp_path / f"vcan{attempt}.mcap"
+        result = run_once(log)
+        if result.returncode == 0:
+            break
+        stall = timing_stall(log, max_age_s=GUEST_STALL_S, period_s=0.004, count_skips=False)
+        assert stall is not None, result.stderr
+        stalled.append(f"{result.stderr.strip().splitlines()[-1]} after {stall}")
+    else:
+        pytest.fail(f"tripped in all {ATTEMPTS} attempts, each after a guest stall: " + "; ".join(stalled))
     assert result.summary["trips"] == []
-    # The guest's timing is no measurement (it stalls 5-20 ms every few tens of ms; simulate gives
-    # 1.7 mm at 250 Hz, runs here 1.7-3.4 mm): tracking only has to stay inside the following-error
-    # limit, which no trip already implies.
     assert result.summary["max_abs_error_m"] < load_config(VCAN_CONFIG).safety.following_error_m
     run = read_run(log)
     tracking = run.cycles["state"] == int(LoopState.RUN)
