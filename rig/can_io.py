@@ -136,13 +136,14 @@ class CanRig:
         fresh_position = self._new_enough(enc, "encoder")
         fresh_pressure = self._new_enough(press, "pressures")
         offset = self._wall_to_perf
-        valve_times = [v.read().timestamp_s - offset for v in self.valves if v.read() is not None]
+        statuses = [v.read() for v in self.valves]
+        valve_times = [status.timestamp_s - offset for status in statuses if status is not None]
         sample = Sample(
             position_m=enc.position_m if enc else NAN,
             pressure_a_pa=press.pressure_a_pa if press else NAN,
             pressure_b_pa=press.pressure_b_pa if press else NAN,
             pressure_supply_pa=press.supply_pa if press else NAN,
-            spool_actual_m=tuple(v.read().spool_actual_m if v.read() else NAN for v in self.valves),
+            spool_actual_m=tuple(status.spool_actual_m if status else NAN for status in statuses),
             position_time_s=enc.timestamp_s - offset if enc else NAN,
             pressure_time_s=press.timestamp_s - offset if press else NAN,
             valve_time_s=min(valve_times) if valve_times else NAN,
