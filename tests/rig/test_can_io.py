@@ -177,35 +177,29 @@ def test_no_devices_is_one_line_naming_the_silent_nodes() -> None:
     rig.close()
 
 
-def test_loop_over_can_trips_on_an_estop_frame_and_ends_with_the_valve_disabled(
-    config: RigConfig, emulator: Emulator, bystander: Bystander,
-) -> None:
-    config = load_config(CONFIG, [*_overrides_of(config), "loop.period_s=0.004", "loop.sensor_wait_s=0.003",
-                                  "safety.following_error_m=0.5"])
+def test_loop_over_can_trips_on_an_estop_frame_and_ends_with_the_valve_disabled() -> None:
+    config = virtual_config("loop.period_s=0.004", "loop.sensor_wait_s=0.003", "safety.following_error_m=0.5")
+    emulator, bystander = Emulator(config), Bystander(config)   # the emulator runs at the loop's period too
+    trajectory = build.trajectory(config)
     sink = MemorySink()
     loop = RigLoop(
-        io=can_rig(config), clock=WallClock(), controller=build.controller(config),
-        trajectory=build.trajectory(config), estimation=estimation_for_sensors(config),
-        safety=SafetySupervisor(build.safety_limits(config)), settings=build.loop_settings(config, build.trajectory(config), 2.0),
-        sink=sink, stop=StopRequest(),
+        io=can_rig(config), clock=WallClock(), controller=build.controller(config), trajectory=trajectory,
+        estimation=estimation_for_sensors(config), safety=SafetySupervisor(build.safety_limits(config)),
+        settings=build.loop_settings(config, trajectory, 2.0), sink=sink, stop=StopRequest(),
     )
     timer = threading.Timer(0.4, lambda: bystander.send(bystander.side.estop(source_node=0x05, reason=1)))
     timer.start()
     try:
         result = loop.run()
+        time.sleep(0.05)
+        last = bystander.setpoints()[-1]
     finally:
         timer.cancel()
         loop.io.close()
+        emulator.stop()
+        bystander.bus.shutdown()
     assert result.trip == "e-stop frame from node 0x05 (reason 1)"
     assert result.final_state is LoopState.FAULT
     assert 0.05 < result.records[-1].t_s < 1.0     # tripped by the frame sent 0.4 s after start, not at the end
-    time.sleep(0.05)
-    last = bystander.setpoints()[-1]
     assert last.setpoint_m == 0.0 and not last.enable
     assert [e.message.split(":")[0] for e in sink.events if e.kind in ("state", "trip")][-1] == "FAULT"
-
-
-def _overrides_of(config: RigConfig) -> list[str]:
-    can_section = config.can
-    return [f"can.interface={can_section.interface}", f"can.channel={can_section.channel}",
-            "can.bitrate=1000000", "safety.heartbeat_timeout_s=0.2"]
