@@ -20,8 +20,9 @@ import statistics
 import sys
 import threading
 import time
+from collections.abc import Callable
+from itertools import pairwise
 from pathlib import Path
-from typing import Callable
 
 # Run as a script, bench/ itself is sys.path[0]; its bench/log_writer.py would shadow the stdlib.
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
@@ -65,7 +66,7 @@ def codec_table(protocol: Protocol, batches: int) -> None:
     router = FrameRouter(protocol)
     sink: list[can.Message] = []
     router.attach(Encoder(protocol), PressureSensors(protocol), ValveAmplifier(protocol, sink.append, 0))
-    print("Table 1. Codec cost per frame [us] (median / p99 over batches of %d calls)" % BATCH)
+    print(f"Table 1. Codec cost per frame [us] (median / p99 over batches of {BATCH} calls)")
     header = f"{'message':<18} {'cantools enc':>14} {'generated enc':>14} {'cantools dec':>14} {'generated dec':>14} {'dec ratio':>9} {'dispatch':>14}"
     print(header)
     print("-" * len(header))
@@ -93,8 +94,8 @@ def codec_table(protocol: Protocol, batches: int) -> None:
 def bus_load_table(protocol: Protocol) -> None:
     period = 1e-3
     every_sync = Protocol(sync_dividers={"ValveA_Status": 1, "ValveB_Status": 1})
-    print("Table 2. Worst-case bus load at %d kbit/s, loop at %.0f Hz (11-bit ids, worst-case stuffing)"
-          % (protocol.bitrate // 1000, 1 / period))
+    print(f"Table 2. Worst-case bus load at {protocol.bitrate // 1000} kbit/s, loop at {1 / period:.0f} Hz "
+          "(11-bit ids, worst-case stuffing)")
     header = f"{'layout':<16} {'frames/cycle':>12} {'bits/cycle':>10} {'load (DBC)':>10} {'load, valve status every SYNC':>30}"
     print(header)
     print("-" * len(header))
@@ -122,7 +123,7 @@ def _intervals_us(listener: can.BusABC) -> list[float]:
     stamps = []
     while (msg := listener.recv(0.0)) is not None:
         stamps.append(msg.timestamp)
-    return [(b - a) * 1e6 for a, b in zip(stamps, stamps[1:])]
+    return [(b - a) * 1e6 for a, b in pairwise(stamps)]
 
 
 def _burn_cpu(stop: threading.Event) -> None:
@@ -136,8 +137,8 @@ def _burn_cpu(stop: threading.Event) -> None:
 def sync_jitter_table(protocol: Protocol, seconds: float) -> None:
     period = 1e-3
     n = int(seconds / period)
-    print("Table 3. SYNC period on the virtual bus, nominal %.0f us, %d periods each (interval stats in us)"
-          % (period * 1e6, n))
+    print(f"Table 3. SYNC period on the virtual bus, nominal {period * 1e6:.0f} us, {n} periods each "
+          "(interval stats in us)")
     header = f"{'sender':<34} {'load':<12} {'median':>8} {'p1':>8} {'p99':>8} {'max':>8} {'|err|>100us':>11}"
     print(header)
     print("-" * len(header))

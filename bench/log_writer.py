@@ -92,7 +92,7 @@ def unpaced(writer_factory, path: Path, n: int) -> float:
     frames = [_frames(i) for i in range(n)]
     start = time.perf_counter()
     writer = writer_factory(path)
-    for record, cycle_frames in zip(records, frames):
+    for record, cycle_frames in zip(records, frames, strict=True):
         writer.write_cycle(record, cycle_frames)
     writer.close()
     return time.perf_counter() - start

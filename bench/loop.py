@@ -16,7 +16,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 HERE = os.path.dirname(os.path.realpath(__file__))
@@ -121,7 +120,7 @@ def table(results: dict) -> None:
             print(f"{hz:6d} {wait:5.2f} {name:>5s} {len(a):7d} {_pct(a, 50):7.1f} {_pct(a, 99):7.1f} "
                   f"{_pct(a, 99.9):8.1f} {a.max() * 1e6:8.0f} {sum(r['skipped'] for r in runs):8d}")
         ratio = [_pct(full, q) / max(_pct(bare, q), 1e-3) for q in (50, 99, 99.9)]
-        per_pair = [(_pct(b["lateness"], 99), _pct(f["lateness"], 99)) for b, f in zip(bare_runs, full_runs)]
+        per_pair = [(_pct(b["lateness"], 99), _pct(f["lateness"], 99)) for b, f in zip(bare_runs, full_runs, strict=True)]
         ratios = [f / max(b, 1e-3) for b, f in per_pair]
         print(f"{'':13s} ratio full/bare: p50 {ratio[0]:.2f}  p99 {ratio[1]:.2f}  p99.9 {ratio[2]:.2f}   "
               f"p99 ratio, median of pairs: {np.median(ratios):.2f}")

@@ -23,10 +23,15 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "plant_emulator"))
 
 import numpy as np  # noqa: E402
-
-from plant_emulator import FrictionParams, Plant, PlantParams, paper_initial_state  # noqa: E402
-from plant_emulator import integrator  # noqa: E402
 from plant_reference import ReferencePlant  # noqa: E402
+
+from plant_emulator import (  # noqa: E402
+    FrictionParams,
+    Plant,
+    PlantParams,
+    integrator,  # noqa: E402
+    paper_initial_state,
+)
 
 DT = 1e-3
 STEPS = 2000

@@ -21,15 +21,15 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "plant_emulator"))
 
 import numpy as np  # noqa: E402
-
 from plant_reference import ReferencePlant  # noqa: E402
+
 from rig import build  # noqa: E402
 from rig.clock import SimulatedClock  # noqa: E402
 from rig.config import load_config  # noqa: E402
 from rig.loop import RigLoop  # noqa: E402
 from rig.safety import SafetySupervisor  # noqa: E402
-from rig.simulate import estimation_for, simulate  # noqa: E402
 from rig.sim_io import SimulatedRig  # noqa: E402
+from rig.simulate import estimation_for, simulate  # noqa: E402
 
 CASES = [
     ("(16) no friction", [], True),

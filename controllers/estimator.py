@@ -173,9 +173,9 @@ class SlidingPolyFit:
             self._samples[-1] = float(position_m)
         samples = self._samples
         self._estimate = (
-            sum(w * y for w, y in zip(self._wp, samples)),
-            sum(w * y for w, y in zip(self._wv, samples)),
-            sum(w * y for w, y in zip(self._wa, samples)),
+            sum(w * y for w, y in zip(self._wp, samples, strict=True)),
+            sum(w * y for w, y in zip(self._wv, samples, strict=True)),
+            sum(w * y for w, y in zip(self._wa, samples, strict=True)),
         )
         return self._estimate
 

@@ -65,7 +65,7 @@ import math
 from dataclasses import dataclass
 
 from . import pneumatics
-from ._common import check_gains, check_layout, chamber_lengths, saturate
+from ._common import chamber_lengths, check_gains, check_layout, saturate
 from .types import Command, CylinderParams, Reference, State, ValveLayout
 
 _FLOOR_RATIO = 1e-9  # gains below this fraction of the nominal are treated as "no authority"

@@ -7,8 +7,12 @@ from dataclasses import dataclass, field
 
 from .estimator import EstimatorParams, SlidingPolyFit, TrackingObserver, build_estimator
 from .feedback_linearisation import (
-    FeedbackLinearisation5Port, FeedbackLinearisationTwoValve, LinearisingParams, Simplified5Port,
-    SimplifiedTwoValve, TwoValveParams,
+    FeedbackLinearisation5Port,
+    FeedbackLinearisationTwoValve,
+    LinearisingParams,
+    Simplified5Port,
+    SimplifiedTwoValve,
+    TwoValveParams,
 )
 from .friction import FrictionCompensation, FrictionCompensationParams
 from .gains import gains_from_poles, validate_poles

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Protocol
 
 
-class ValveLayout(str, Enum):
+class ValveLayout(StrEnum):
     """How the cylinder is driven: one 5-port valve (u2 = -u1) or two 3-port valves."""
 
     FIVE_PORT = "five_port"

@@ -3,14 +3,34 @@
 from drivers.bus import BusOpenError, BusPort, FrameSink, open_bus
 from drivers.device_side import DeviceSide
 from drivers.devices import (
-    EmcyMonitor, Encoder, EncoderMeasurement, EStopListener, HeartbeatMonitor, HeartbeatProducer,
-    Measurement, NmtMaster, PressureMeasurement, PressureSensors, SyncProducer, ValveAmplifier,
-    ValveStatusMeasurement, send_estop,
+    EmcyMonitor,
+    Encoder,
+    EncoderMeasurement,
+    EStopListener,
+    HeartbeatMonitor,
+    HeartbeatProducer,
+    Measurement,
+    NmtMaster,
+    PressureMeasurement,
+    PressureSensors,
+    SyncProducer,
+    ValveAmplifier,
+    ValveStatusMeasurement,
+    send_estop,
 )
 from drivers.health import BusHealth
 from drivers.protocol import (
-    ControlWord, EStopReason, FrameIds, NmtCommand, NmtState, NodeIds, Protocol, StatusWord,
-    bus_load, frame_bits_worst_case, layout_bus_load,
+    ControlWord,
+    EStopReason,
+    FrameIds,
+    NmtCommand,
+    NmtState,
+    NodeIds,
+    Protocol,
+    StatusWord,
+    bus_load,
+    frame_bits_worst_case,
+    layout_bus_load,
 )
 from drivers.router import FrameRouter
 

@@ -9,8 +9,9 @@ cantools on every message.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import cantools.database.can as cantools_can
 
@@ -66,7 +67,7 @@ class MessageCodec:
         return self.encode_values(*(values[name] for name in self.signal_names))
 
     def decode_dict(self, data: bytes | bytearray) -> dict[str, float | int]:
-        return dict(zip(self.signal_names, self.decode(data)))
+        return dict(zip(self.signal_names, self.decode(data), strict=True))
 
 
 def _check_supported(message: cantools_can.Message) -> None:

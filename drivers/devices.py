@@ -10,15 +10,20 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import Callable, Iterable, Mapping
 
 import can
 
 from drivers.bus import FrameSink
 from drivers.codec import Values
 from drivers.protocol import (
-    ControlWord, NmtCommand, NmtState, Protocol, StatusWord, next_sync_counter,
+    ControlWord,
+    NmtCommand,
+    NmtState,
+    Protocol,
+    StatusWord,
+    next_sync_counter,
 )
 from drivers.router import Handler
 

@@ -8,11 +8,11 @@ heartbeat: CANopen function code + node id) onto the node ids a rig configures.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, fields
 from enum import IntEnum, IntFlag
 from functools import lru_cache
 from pathlib import Path
-from typing import Iterable, Mapping
 
 import can
 import cantools

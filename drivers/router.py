@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import time
-from typing import Callable, Iterable, Mapping, Protocol as TypingProtocol
+from collections.abc import Callable, Iterable, Mapping
+from typing import Protocol as TypingProtocol
 
 import can
 

@@ -19,7 +19,16 @@ import numpy as np
 import rerun as rr
 
 from logs.record import CycleRecord, Event
-from logs.rerun_convert import APPLICATION_ID, CYCLE, FIELD_SERIES, LOCALHOST, TIME, blueprint, rerun_command, _LEVEL_TEXT
+from logs.rerun_convert import (
+    _LEVEL_TEXT,
+    APPLICATION_ID,
+    CYCLE,
+    FIELD_SERIES,
+    LOCALHOST,
+    TIME,
+    blueprint,
+    rerun_command,
+)
 
 FLUSH_PERIOD_S = 0.1
 _FIELDS = ("t_s", "cycle", *FIELD_SERIES)
@@ -103,7 +112,7 @@ class LiveView:
     def _send_rows(self, rows: list[tuple]) -> None:
         table = np.array(rows, dtype=np.float64)
         indexes = [rr.TimeColumn(TIME, duration=table[:, 0]), rr.TimeColumn(CYCLE, sequence=table[:, 1].astype(np.int64))]
-        for column, (name, series) in enumerate(FIELD_SERIES.items(), start=2):
+        for column, (_name, series) in enumerate(FIELD_SERIES.items(), start=2):
             values = table[:, column]
             if np.all(np.isnan(values)):
                 continue
@@ -121,7 +130,7 @@ class LiveView:
         self.flush()
         self.recording.flush()
 
-    def __enter__(self) -> "LiveView":
+    def __enter__(self) -> LiveView:
         return self
 
     def __exit__(self, *exc_info) -> None:

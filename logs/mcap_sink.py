@@ -61,7 +61,7 @@ class RunHeader:
         ).encode()
 
     @staticmethod
-    def from_json(raw: bytes) -> "RunHeader":
+    def from_json(raw: bytes) -> RunHeader:
         return RunHeader(**json.loads(raw))
 
 

@@ -60,7 +60,7 @@ class Frames:
                 is_error_frame=bool(f & FLAG_ERROR),
                 is_rx=bool(f & FLAG_RX),
             )
-            for t, i, f, n, o in zip(self.timestamp_s, self.arbitration_id, self.flags, self.dlc, self.offset)
+            for t, i, f, n, o in zip(self.timestamp_s, self.arbitration_id, self.flags, self.dlc, self.offset, strict=True)
         ]
 
 

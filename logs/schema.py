@@ -17,8 +17,8 @@ from __future__ import annotations
 import dataclasses
 import operator
 import struct
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -123,7 +123,7 @@ def pack_cycle(record: CycleRecord) -> bytes:
 
 def unpack_cycle(payload: bytes) -> CycleRecord:
     values = _CYCLE_STRUCT.unpack(payload)[1:]
-    return CycleRecord(**dict(zip(CYCLE_FIELD_NAMES, values)))
+    return CycleRecord(**dict(zip(CYCLE_FIELD_NAMES, values, strict=True)))
 
 
 # ---------------------------------------------------------------- variable-size CDR
@@ -248,7 +248,7 @@ def unpack_stats(payload: bytes) -> LoopStats:
     r = CdrReader(payload)
     values = {f.name: r.scalar(f.code) for f in STATS_FIELDS}
     keys = r.string_sequence()
-    extra = dict(zip(keys, (float(v) for v in r.sequence("d"))))  # type: ignore[arg-type]
+    extra = dict(zip(keys, (float(v) for v in r.sequence("d")), strict=True))  # type: ignore[arg-type]
     return LoopStats(**values, extra=extra)  # type: ignore[arg-type]
 
 
@@ -328,7 +328,7 @@ def unpack_can(payload: bytes) -> tuple[float, int, list[CanFrame]]:
     data = bytes(r.sequence("B"))
     frames = []
     start = 0
-    for stamp, ident, flag, dlc in zip(stamps, ids, flags, dlcs):
+    for stamp, ident, flag, dlc in zip(stamps, ids, flags, dlcs, strict=True):
         frames.append(
             CanFrame(
                 timestamp_s=stamp,

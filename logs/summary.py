@@ -7,11 +7,11 @@ truth, no bus-load statistics) is None, so the JSON stays valid.
 from __future__ import annotations
 
 import math
-from typing import Iterable, Mapping
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-from logs.record import LoopState, Event, LoopStats
+from logs.record import Event, LoopState, LoopStats
 
 # A cylinder counts as stuck while it moves slower than this although the
 # reference asks for more than this (stick-slip, a valve dead band, friction).

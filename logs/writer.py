@@ -27,8 +27,9 @@ import struct
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Protocol, Self, Sequence
+from typing import Protocol, Self
 
 from logs.mcap_sink import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S, McapSink, RunHeader, check_header
 from logs.record import CanFrame, CycleRecord, Event, LoopStats

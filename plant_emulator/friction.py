@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import pairwise
 
 Profile = tuple[tuple[float, float], ...]
 
@@ -33,7 +34,7 @@ def _check_profile(name: str, profile: Profile | None) -> None:
         if force < 0.0:
             raise ValueError(f"FrictionParams.{name} forces are magnitudes and must be >= 0, got {force}")
         xs.append(x)
-    if any(b <= a for a, b in zip(xs, xs[1:])):
+    if any(b <= a for a, b in pairwise(xs)):
         raise ValueError(f"FrictionParams.{name} positions must be strictly increasing, got {xs}")
 
 

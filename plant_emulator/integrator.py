@@ -23,14 +23,26 @@ import hashlib
 import inspect
 import sys
 import types
-from typing import Callable
+from collections.abc import Callable
 
 from controllers import pneumatics
 from plant_emulator import friction, model, valve
 from plant_emulator.friction import profile_value  # noqa: F401  (rebound when compiling)
 from plant_emulator.model import (
-    I_FIVE_PORT, I_HALF_STROKE, I_MAX_SPOOL, I_VALVE, V_BAND, V_OFFSET, V_STUCK, V_STUCK_AT, V_TAU,
-    VALVE_STRIDE, breakaway_direction, derivatives, hold_excess, sliding_acceleration,
+    I_FIVE_PORT,
+    I_HALF_STROKE,
+    I_MAX_SPOOL,
+    I_VALVE,
+    V_BAND,
+    V_OFFSET,
+    V_STUCK,
+    V_STUCK_AT,
+    V_TAU,
+    VALVE_STRIDE,
+    breakaway_direction,
+    derivatives,
+    hold_excess,
+    sliding_acceleration,
 )
 from plant_emulator.valve import flow_opening, spool_after, spool_target
 

@@ -8,11 +8,29 @@ import numpy as np
 
 from plant_emulator import integrator
 from plant_emulator.integrator import (
-    S_ACCEL, S_AT_STOP, S_DIRECTION, S_HELD, S_SPOOL_A, S_SPOOL_B, S_X1, S_X2, S_X3, S_X4, STATE_SIZE,
+    S_ACCEL,
+    S_AT_STOP,
+    S_DIRECTION,
+    S_HELD,
+    S_SPOOL_A,
+    S_SPOOL_B,
+    S_X1,
+    S_X2,
+    S_X3,
+    S_X4,
+    STATE_SIZE,
 )
 from plant_emulator.model import (
-    I_VALVE, V_STUCK, V_STUCK_AT, VALVE_STRIDE, PlantParams, PlantState, breakaway_direction,
-    hold_excess, pack_params, sliding_acceleration,
+    I_VALVE,
+    V_STUCK,
+    V_STUCK_AT,
+    VALVE_STRIDE,
+    PlantParams,
+    PlantState,
+    breakaway_direction,
+    hold_excess,
+    pack_params,
+    sliding_acceleration,
 )
 
 DEFAULT_SUBSTEP_S = 2.5e-4  # 4 substeps per 1 ms: bench/plant_step.py, < 1 um error at ~2 us per ms

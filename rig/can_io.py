@@ -10,16 +10,24 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import can
 
 from controllers.types import ValveLayout
 from drivers.bus import BusPort, open_bus
 from drivers.devices import (
-    EmcyMonitor, Encoder, EStopListener, HeartbeatMonitor, HeartbeatProducer, NmtMaster,
-    PressureSensors, SyncProducer, ValveAmplifier,
+    EmcyMonitor,
+    Encoder,
+    EStopListener,
+    HeartbeatMonitor,
+    HeartbeatProducer,
+    NmtMaster,
+    PressureSensors,
+    SyncProducer,
+    ValveAmplifier,
 )
 from drivers.health import BusHealth
 from drivers.protocol import NmtState, Protocol, frame_bits_worst_case
@@ -67,7 +75,7 @@ class CanRig:
     def configure(self, now_s: float) -> None:
         protocol, s = self.protocol, self.settings
         bus = open_bus(dict(s.bus))
-        self._port = port = BusPort(bus, own_ids=protocol.rig_tx_ids(s.layout), health=self.health)
+        self._port = BusPort(bus, own_ids=protocol.rig_tx_ids(s.layout), health=self.health)
         sink = self._send_frame
         resolution = protocol.encoder_resolution_m
         self.encoder = Encoder(protocol, resolution_m=resolution, zero_offset_m=s.encoder_zero_counts * resolution)
@@ -166,7 +174,7 @@ class CanRig:
         return False
 
     def send(self, spool_m: tuple[float, ...], now_s: float) -> None:
-        for valve, u in zip(self.valves, spool_m):
+        for valve, u in zip(self.valves, spool_m, strict=True):
             valve.send_setpoint(u, self._counter, enable=True)
 
     def fault(self, now_s: float) -> str | None:

@@ -47,7 +47,7 @@ class Friction(_Section):
     coulomb_profile: ForceProfile | None = None
 
     @model_validator(mode="after")
-    def _profiles_sorted(self) -> "Friction":
+    def _profiles_sorted(self) -> Friction:
         for name in ("static_profile", "coulomb_profile"):
             profile = getattr(self, name)
             if profile is None:
@@ -87,7 +87,7 @@ class Plant(_Section):
     initial: InitialState = InitialState()
 
     @model_validator(mode="after")
-    def _physical(self) -> "Plant":
+    def _physical(self) -> Plant:
         if self.supply_pa <= self.exhaust_pa:
             raise ValueError("supply_pa: must exceed exhaust_pa")
         if self.rod_m >= self.bore_m:
@@ -167,7 +167,7 @@ class Controller(_Section):
     pid: Pid = Pid()
 
     @model_validator(mode="after")
-    def _stable(self) -> "Controller":
+    def _stable(self) -> Controller:
         if any(p >= 0 for p in self.poles):
             raise ValueError("poles: must all be negative (rad/s) for a stable error dynamics")
         return self
@@ -206,7 +206,7 @@ class Loop(_Section):
     realtime: Realtime = Realtime()
 
     @model_validator(mode="after")
-    def _fits_the_period(self) -> "Loop":
+    def _fits_the_period(self) -> Loop:
         period_us = self.period_s * 1e6
         if self.sensor_wait_s >= self.period_s:
             raise ValueError(f"sensor_wait_s: {self.sensor_wait_s * 1e6:g} us must be shorter than period_s "
@@ -226,7 +226,7 @@ class Safety(_Section):
     heartbeat_timeout_s: float = Field(0.3, gt=0)
 
     @model_validator(mode="after")
-    def _ordered(self) -> "Safety":
+    def _ordered(self) -> Safety:
         if self.soft_limits_m[0] >= self.soft_limits_m[1]:
             raise ValueError("soft_limits_m: must be [lower, upper] with lower < upper")
         if self.pressure_range_pa[0] >= self.pressure_range_pa[1]:
@@ -287,7 +287,7 @@ class RigConfig(_Section):
     simulate: Simulate = Simulate()
 
     @model_validator(mode="after")
-    def _limits_inside_cylinder(self) -> "RigConfig":
+    def _limits_inside_cylinder(self) -> RigConfig:
         half = self.plant.stroke_m / 2
         lo, hi = self.safety.soft_limits_m
         if lo < -half or hi > half:

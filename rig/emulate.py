@@ -13,8 +13,6 @@ import sys
 from types import FrameType
 from typing import Any, TextIO
 
-import can
-
 from controllers.types import ValveLayout
 from drivers.bus import BusPort, open_bus
 from drivers.protocol import NodeIds, Protocol
@@ -119,7 +117,7 @@ class _StopOnSignals:
     def _handler(self, signum: int, frame: FrameType | None) -> None:
         self.reason = signal.Signals(signum).name
 
-    def __enter__(self) -> "_StopOnSignals":
+    def __enter__(self) -> _StopOnSignals:
         for signum in (signal.SIGINT, signal.SIGTERM):
             self._previous[signum] = signal.signal(signum, self._handler)
         return self

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Callable, Protocol, Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
 
 from controllers.types import Command, Controller, Reference, State, Trajectory
 from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopState, LoopStats
@@ -189,7 +190,7 @@ class RigLoop:
         settings = self.settings
         period = settings.period_s
         n_cycles = int(round(settings.duration_s / period)) + 1
-        clock, io, sink = self.clock, self.io, self.sink
+        clock, sink = self.clock, self.sink
         perf = time.perf_counter
         consecutive_overruns = 0
         self.controller.reset()

@@ -8,8 +8,9 @@ exactly the loop code that runs on a cylinder.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence
+from typing import Protocol
 
 from logs.record import CanFrame
 

@@ -8,17 +8,16 @@ close the log before returning.
 
 from __future__ import annotations
 
-import math
 import signal
 import sys
-import time
+from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import replace
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
+from controllers.types import ValveLayout
 from drivers.protocol import NodeIds, Protocol
 from logs.record import CycleRecord, Event, EventLevel, LoopStats
 from rig import build
@@ -29,7 +28,6 @@ from rig.loop import RigLoop, StopRequest
 from rig.run_log import log_path_for, open_run_log
 from rig.safety import SafetySupervisor
 from rig.simulate import RunOutcome, estimation_for_sensors, summarize_run
-from controllers.types import ValveLayout
 
 
 def can_rig(config: RigConfig) -> CanRig:

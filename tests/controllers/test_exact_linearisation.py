@@ -9,7 +9,10 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from controllers.feedback_linearisation import (
-    FeedbackLinearisation5Port, FeedbackLinearisationTwoValve, LinearisingParams, TwoValveParams,
+    FeedbackLinearisation5Port,
+    FeedbackLinearisationTwoValve,
+    LinearisingParams,
+    TwoValveParams,
 )
 from controllers.gains import companion_matrices
 from controllers.registry import build_trajectory
@@ -30,7 +33,7 @@ def _accel(c, x):
 
 def _errors(c, sol_t, sol_y):
     e = []
-    for t, x in zip(sol_t, sol_y.T):
+    for t, x in zip(sol_t, sol_y.T, strict=True):
         r = TRAJECTORY.sample(t)
         e.append((x[0] - r.theta1, x[1] - r.theta2, _accel(c, x) - r.theta3))
     return np.array(e)
@@ -99,7 +102,7 @@ def test_two_valve_derivation_by_the_chain_rule_at_random_states(pb_set):
         z3_dot = (-kf * dx[1] + aa * dx[2] - ab * dx[3]) / m
         v2 = q * pb_set
         e = (x[0] - r.theta1, x[1] - r.theta2, z3 - r.theta3)
-        v1 = r.omega - sum(k * ei for k, ei in zip(GAINS, e)) + ab / m * v2
+        v1 = r.omega - sum(k * ei for k, ei in zip(GAINS, e, strict=True)) + ab / m * v2
         assert z3_dot == pytest.approx(-kf / m * z3 + v1 - ab / m * v2, rel=1e-9, abs=1e-6)
         assert dx[3] == pytest.approx(-q * x[3] + v2, rel=1e-9, abs=1e-3)  # z4' = -q z4 + V2
 
@@ -119,7 +122,7 @@ def test_two_valve_stays_linear_while_valve_b_saturates():
     z3 = _accel(c, x)
     e = (x[0] - r.theta1, x[1] - r.theta2, z3 - r.theta3)
     z3_dot = (-c.viscous_nspm * dx[1] + c.area_a_m2 * dx[2] - c.area_b_m2 * dx[3]) / c.mass_kg
-    expected = -c.viscous_nspm / c.mass_kg * z3 + r.omega - sum(k * ei for k, ei in zip(GAINS, e))
+    expected = -c.viscous_nspm / c.mass_kg * z3 + r.omega - sum(k * ei for k, ei in zip(GAINS, e, strict=True))
     assert z3_dot == pytest.approx(expected, rel=1e-9)
 
 

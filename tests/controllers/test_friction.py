@@ -93,7 +93,6 @@ def test_negative_model_acceleration_divides_by_its_magnitude():
     a_hat = model_acceleration(state)
     assert a_hat < -0.1
     state = dataclasses.replace(state, a=a_hat - 0.2)
-    ref = Reference(0.1004, 0.3, -1.0, 0.0)
     expected = 1.0 + 200.0 * (-0.2 / abs(a_hat)) * (0.1 - 0.1004)
     assert wrapper.multiplier(state, 0.1 - 0.1004, state.a) == pytest.approx(expected)
 

@@ -7,8 +7,12 @@ import math
 import pytest
 
 from controllers.feedback_linearisation import (
-    FeedbackLinearisation5Port, FeedbackLinearisationTwoValve, LinearisingParams, Simplified5Port,
-    SimplifiedTwoValve, TwoValveParams,
+    FeedbackLinearisation5Port,
+    FeedbackLinearisationTwoValve,
+    LinearisingParams,
+    Simplified5Port,
+    SimplifiedTwoValve,
+    TwoValveParams,
 )
 from controllers.pid import PidParams, PvaController
 from controllers.pressure_free import PressureFree5Port, PressureFreeParams
@@ -77,7 +81,7 @@ def test_eq19_matches_the_printed_formula():
     for state, ref in ((STATE_P, REF_P), (STATE_N, REF_N)):
         x1, x2, x3, x4 = state.x1, state.x2, state.x3, state.x4
         e = (x1 - ref.theta1, x2 - ref.theta2, z_of((x1, x2, x3, x4))[2] - ref.theta3)
-        ke = sum(k * ei for k, ei in zip(K, e))
+        ke = sum(k * ei for k, ei in zip(K, e, strict=True))
         expected = (C_TILDE * x2 * (A * x3 * (HALF + DELTA - x1) + A * x4 * (HALF + DELTA + x1))
                     + C_TILDE * M * ((HALF + DELTA) ** 2 - x1**2) * (-ke + ref.omega) / KAPPA)
         assert law.update(0.0, state, ref).spool_m[0] == pytest.approx(expected, rel=1e-9)
@@ -106,7 +110,7 @@ def test_eq20_21_match_the_corrected_formulas(pb_set):
         x1, x2, x3, x4 = state.x1, state.x2, state.x3, state.x4
         la, lb = HALF + DELTA + x1, HALF + DELTA - x1
         e = (x1 - ref.theta1, x2 - ref.theta2, z_of((x1, x2, x3, x4))[2] - ref.theta3)
-        ke = sum(k * ei for k, ei in zip(K, e))
+        ke = sum(k * ei for k, ei in zip(K, e, strict=True))
         v2 = q * pb_set
         u1 = C_TILDE_1 * (KAPPA * A * x2 * x3 - M * la * q * (A / M) * x4 - M * la * (ke - ref.omega) + A * la * v2)
         u2 = C_TILDE_1 * A * (-KAPPA * x2 * x4 - q * lb * x4 + lb * v2)

@@ -2,16 +2,17 @@ import dataclasses
 
 import pytest
 
-from controllers.friction import FrictionCompensationParams
-
+from controllers.estimator import EstimatorParams, SlidingPolyFit, TrackingObserver
 from controllers.feedback_linearisation import (
-    FeedbackLinearisation5Port, FeedbackLinearisationTwoValve, Simplified5Port, SimplifiedTwoValve,
+    FeedbackLinearisation5Port,
+    FeedbackLinearisationTwoValve,
+    Simplified5Port,
+    SimplifiedTwoValve,
 )
-from controllers.friction import FrictionCompensation
+from controllers.friction import FrictionCompensation, FrictionCompensationParams
 from controllers.pid import PvaController
 from controllers.pressure_free import PressureFree5Port
 from controllers.registry import CONTROLLER_NAMES, ControllerSettings, build_controller, build_estimator_for
-from controllers.estimator import EstimatorParams, SlidingPolyFit, TrackingObserver
 from controllers.types import CylinderParams, Reference, State, ValveLayout
 
 FIVE = CylinderParams()

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from typing import Iterator
+from collections.abc import Iterator
 
 import can
 import pytest
@@ -12,8 +12,16 @@ from controllers.types import ValveLayout
 from drivers.bus import BusPort
 from drivers.device_side import DeviceSide, HeartbeatFrame, NmtFrame, SetpointFrame, SyncFrame
 from drivers.devices import (
-    EmcyMonitor, Encoder, EStopListener, HeartbeatMonitor, HeartbeatProducer, NmtMaster, PressureSensors,
-    SyncProducer, ValveAmplifier, send_estop,
+    EmcyMonitor,
+    Encoder,
+    EStopListener,
+    HeartbeatMonitor,
+    HeartbeatProducer,
+    NmtMaster,
+    PressureSensors,
+    SyncProducer,
+    ValveAmplifier,
+    send_estop,
 )
 from drivers.protocol import ControlWord, NmtCommand, NmtState, NodeIds, Protocol, StatusWord
 from drivers.router import FrameRouter

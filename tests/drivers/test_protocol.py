@@ -8,7 +8,12 @@ import pytest
 
 from controllers.types import ValveLayout
 from drivers.protocol import (
-    NodeIds, Protocol, bus_load, frame_bits_worst_case, layout_bus_load, next_sync_counter,
+    NodeIds,
+    Protocol,
+    bus_load,
+    frame_bits_worst_case,
+    layout_bus_load,
+    next_sync_counter,
 )
 
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from logs.record import LoopState, CanFrame, CycleRecord, Event, EventLevel, LoopStats
+from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopState, LoopStats
 
 PERIOD_S = 1e-3
 

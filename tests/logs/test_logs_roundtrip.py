@@ -30,12 +30,12 @@ def test_mcap_library_decodes_every_field(writer_class, tmp_path):
         attachments = {a.name: a.data for a in reader.iter_attachments()}
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
     assert len(seen[schema.CYCLE_TOPIC]) == len(records)
-    for record, decoded in zip(records, seen[schema.CYCLE_TOPIC]):
+    for record, decoded in zip(records, seen[schema.CYCLE_TOPIC], strict=True):
         for name in schema.CYCLE_FIELD_NAMES:
             assert same_value(getattr(decoded, name), getattr(record, name)), name
-    with_frames = [(r, f) for r, f in zip(records, frames) if f]
+    with_frames = [(r, f) for r, f in zip(records, frames, strict=True) if f]
     assert len(seen[schema.CAN_TOPIC]) == len(with_frames)
-    for (record, cycle_frames), decoded in zip(with_frames, seen[schema.CAN_TOPIC]):
+    for (record, cycle_frames), decoded in zip(with_frames, seen[schema.CAN_TOPIC], strict=True):
         assert decoded.cycle == record.cycle
         assert list(decoded.arbitration_id) == [f.arbitration_id for f in cycle_frames]
         assert bytes(decoded.data) == b"".join(f.data for f in cycle_frames)
@@ -58,7 +58,7 @@ def test_fast_reader_agrees(writer_class, tmp_path):
         np.testing.assert_array_equal(run.cycles[name], expected, err_msg=name)
     flat = [f for cycle_frames in frames for f in cycle_frames]
     assert run.frames.to_can_frames() == flat
-    assert list(run.frames.cycle) == [r.cycle for r, fs in zip(records, frames) for _ in fs]
+    assert list(run.frames.cycle) == [r.cycle for r, fs in zip(records, frames, strict=True) for _ in fs]
     assert run.events == events
     assert run.stats == stats
     assert run.config_yaml == CONFIG_YAML

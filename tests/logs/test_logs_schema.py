@@ -80,7 +80,7 @@ def test_event_and_stats_decode_with_mcap_ros2():
     for f in dataclasses.fields(LoopStats):
         if f.name != "extra":
             assert same_value(getattr(decoded, f.name), getattr(stats, f.name)), f.name
-    assert dict(zip(decoded.extra_keys, decoded.extra_values)) == stats.extra
+    assert dict(zip(decoded.extra_keys, decoded.extra_values, strict=True)) == stats.extra
     assert schema.unpack_stats(schema.pack_stats(stats)) == stats
 
 

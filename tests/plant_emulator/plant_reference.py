@@ -10,14 +10,19 @@ Spools with a lag are integrated as extra ODE states.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from plant_emulator.model import (
-    PlantParams, PlantState, breakaway_threshold, derivatives, pack_params, pressure_force,
+    PlantParams,
+    PlantState,
+    breakaway_threshold,
+    derivatives,
+    pack_params,
+    pressure_force,
 )
 from plant_emulator.valve import flow_opening, spool_target
 

@@ -18,8 +18,17 @@ import pytest
 
 from controllers.types import CylinderParams, ValveLayout
 from drivers import (
-    BusPort, EmcyMonitor, Encoder, FrameRouter, NmtMaster, NmtState, PressureSensors, Protocol, StatusWord,
-    SyncProducer, ValveAmplifier,
+    BusPort,
+    EmcyMonitor,
+    Encoder,
+    FrameRouter,
+    NmtMaster,
+    NmtState,
+    PressureSensors,
+    Protocol,
+    StatusWord,
+    SyncProducer,
+    ValveAmplifier,
 )
 from drivers.device_side import DeviceSide
 from plant_emulator import Plant, PlantParams, PlantState, SensorModel, SensorParams
@@ -86,7 +95,7 @@ class Setup:
         counter = self.rig.sync.send()
         answers = self.step()
         if spool_m is not None:
-            for valve, spool in zip(self.rig.valves, spool_m):
+            for valve, spool in zip(self.rig.valves, spool_m, strict=True):
                 valve.send_setpoint(spool, counter)
             self.step()
         self.clock.t += dt_s

@@ -10,9 +10,16 @@ import pytest
 from controllers.pneumatics import chamber_flux, flow_ratio
 from controllers.types import CylinderParams, ValveLayout
 from plant_emulator import (
-    FrictionParams, Plant, PlantParams, PlantState, ValveParams, derivatives, pack_params, paper_initial_state,
+    FrictionParams,
+    Plant,
+    PlantParams,
+    PlantState,
+    ValveParams,
+    derivatives,
+    integrator,
+    pack_params,
+    paper_initial_state,
 )
-from plant_emulator import integrator
 from plant_emulator.valve import flow_opening
 
 CYL = CylinderParams()

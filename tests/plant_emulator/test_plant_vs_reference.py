@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from plant_reference import ReferencePlant
 
 from controllers.types import CylinderParams, ValveLayout
 from plant_emulator import FrictionParams, Plant, PlantParams, PlantState, ValveParams, paper_initial_state
-from plant_reference import ReferencePlant
 
 TOLERANCE_M = 1e-4
 DT = 1e-3

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from itertools import pairwise
 
 import pytest
 
@@ -116,7 +117,7 @@ def test_late_wakeup_skips_missed_cycles_instead_of_bursting() -> None:
     loop, _ = make_loop(clock=clock, sink=sink)
     result = loop.run()
     cycles = [r.cycle for r in result.records]
-    gaps = [b - a for a, b in zip(cycles, cycles[1:])]
+    gaps = [b - a for a, b in pairwise(cycles)]
     assert max(gaps) == 4 and gaps.count(4) == 1
     assert result.overruns >= 3
     assert any(e.kind == "overrun.skip" for e in sink.events)

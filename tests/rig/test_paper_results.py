@@ -6,7 +6,7 @@ comments for orientation (not asserted: they are another implementation's output
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -21,7 +21,7 @@ FC20_FS45 = ["plant.friction.coulomb_n=20", "plant.friction.static_n=45"]
 COMPENSATED = ["controller.friction_compensation=true"]
 
 
-@lru_cache(maxsize=None)
+@cache
 def run(*overrides: str) -> dict:
     config = load_config(PAPER, list(overrides))
     assert config.loop.period_s == 0.001

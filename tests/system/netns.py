@@ -21,8 +21,9 @@ import os
 import secrets
 import shutil
 import subprocess
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 UDP_CHANNEL = "239.74.163.2"  # python-can's UdpMulticastBus.DEFAULT_GROUP_IPv4
 UDP_CAN_SETTINGS = {"interface": "udp_multicast", "channel": UDP_CHANNEL}

@@ -20,7 +20,14 @@ from rig.config import load_config
 from rig.simulate import simulate
 from tests.system.netns import NetNs
 from tests.system.rig_processes import (
-    UDP_CONFIG, overrides, realtime_prefix, run_rig, start_emulator, start_rig, stop, timing_stall,
+    UDP_CONFIG,
+    overrides,
+    realtime_prefix,
+    run_rig,
+    start_emulator,
+    start_rig,
+    stop,
+    timing_stall,
     wait_for_log_growth,
 )
 
