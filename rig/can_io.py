@@ -116,6 +116,20 @@ class CanRig:
     def _operational(self, role: str) -> bool:
         return self.heartbeats.status(role).state == NmtState.OPERATIONAL
 
+    def reset_faults(self) -> list[str]:
+        """Control word fault reset (enable cleared) on every valve; returns the valves that reported a fault.
+
+        A valve latches its safe position after a lost rig heartbeat, an RPDO deadline or an e-stop
+        (a second run against a running emulator finds it so); call this before arm().
+        """
+        faulted = []
+        for valve in getattr(self, "valves", []):
+            status = valve.read()
+            if status is not None and status.fault:
+                faulted.append("AB"[valve.valve_index])
+            valve.fault_reset(self._counter)
+        return faulted
+
     def arm(self, now_s: float) -> None:
         for valve in self.valves:
             valve.send_setpoint(0.0, self._counter, enable=True)

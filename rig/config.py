@@ -130,6 +130,9 @@ class Emulator(_Section):
     # CANopen devices boot into pre-operational and wait for NMT start; true = self-starting devices.
     start_operational: bool = False
     idle_step_s: float = Field(1.0e-3, gt=0)        # real time: advance the model at least this often
+    # Test hooks for `rig bus scan`: roles the emulator does not impersonate, and 0x1000 values it reports instead.
+    absent: list[Literal["encoder", "pressures", "valve_a", "valve_b"]] = Field(default_factory=list)
+    device_types: dict[Literal["encoder", "pressures", "valve_a", "valve_b"], int] = Field(default_factory=dict)
 
 
 # ---------------------------------------------------------------- controller
@@ -257,6 +260,33 @@ class Can(BaseModel):
         return {k: v for k, v in kwargs.items() if v is not None}
 
 
+class Device(_Section):
+    """Which driver a device gets: its CiA profile (EDS, SDO bring-up) or `dbc` (cyclic frames only, no SDO)."""
+
+    driver: Literal["cia406", "cia404", "cia408", "dbc"]
+    eds: str | None = None                 # None: the driver's EDS in drivers/
+
+
+class Devices(_Section):
+    encoder: Device = Device(driver="cia406")
+    pressures: Device = Device(driver="cia404")
+    valve_a: Device = Device(driver="cia408")
+    valve_b: Device = Device(driver="cia408")
+    allow_without_sdo: bool = False        # true: `dbc` devices (no SDO) are allowed, with a warning
+    rpdo_deadline_s: float = Field(0.01, gt=0, le=65.535)          # valves' RPDO event timer 0x1400:05 (ms on the bus)
+    consumer_heartbeat_s: float = Field(0.3, gt=0, le=65.535)      # valves' consumer time for the rig, 0x1016
+    sdo_timeout_s: float = Field(0.3, gt=0)
+
+    @model_validator(mode="after")
+    def _drivers_fit_roles(self) -> Devices:
+        fits = {"encoder": "cia406", "pressures": "cia404", "valve_a": "cia408", "valve_b": "cia408"}
+        for role, profile in fits.items():
+            driver = getattr(self, role).driver
+            if driver not in (profile, "dbc"):
+                raise ValueError(f"{role}.driver: {driver} is not a driver for the {role} (use {profile} or dbc)")
+        return self
+
+
 class Calibration(_Section):
     encoder_zero_counts: int = 0
     valve_null_offset_m: float = 0.0
@@ -282,6 +312,7 @@ class RigConfig(_Section):
     loop: Loop = Loop()
     safety: Safety = Safety()
     can: Can = Can()
+    devices: Devices = Devices()
     calibration: Calibration = Calibration()
     logging: Logging = Logging()
     simulate: Simulate = Simulate()

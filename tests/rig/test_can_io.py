@@ -203,3 +203,13 @@ def test_loop_over_can_trips_on_an_estop_frame_and_ends_with_the_valve_disabled(
     assert 0.05 < result.records[-1].t_s < 1.0     # tripped by the frame sent 0.4 s after start, not at the end
     assert last.setpoint_m == 0.0 and not last.enable
     assert [e.message.split(":")[0] for e in sink.events if e.kind in ("state", "trip")][-1] == "FAULT"
+
+
+def test_reset_faults_clears_a_latched_estop_at_the_valve(rig: CanRig, bystander: Bystander, emulator: Emulator) -> None:
+    bystander.send(DeviceSide(Protocol()).estop(0x7F, 4))
+    cycle(rig, 3)
+    assert all(v.safe_reason == "estop" for v in emulator.node.valves)
+    rig.reset_faults()
+    rig.arm(0.0)
+    cycle(rig, 3)
+    assert all(v.safe_reason is None and v.enabled for v in emulator.node.valves)
