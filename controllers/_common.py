@@ -32,12 +32,3 @@ def check_gains(gains: tuple[float, ...]) -> tuple[float, float, float]:
         raise ValueError(f"gains must be (K1, K2, K3), got {gains!r}")
     return (float(gains[0]), float(gains[1]), float(gains[2]))
 
-
-def chamber_lengths(x1: float, half_stroke: float, dead_length: float) -> tuple[float, float]:
-    """(l/2 + x1 + Delta, l/2 - x1 + Delta), with x1 clipped to the end stops so a bad
-    position reading can never make a chamber volume vanish (division by zero)."""
-    if x1 > half_stroke:
-        x1 = half_stroke
-    elif x1 < -half_stroke:
-        x1 = -half_stroke
-    return half_stroke + x1 + dead_length, half_stroke - x1 + dead_length

@@ -8,7 +8,7 @@ z3 = (-Kf x2 + Aa x3 - Ab x4)/M (the frictionless acceleration), z4 = x4):
     x4' =  k x4 x2 / Lb + gb u2,   gb = c wb f^b / (Ab Lb)
 
 f^a = f^(x3, Ps, Pe) and f^b = f^(x4, Ps, Pe) of (3a)-(3b) are
-`pneumatics.chamber_flux` on the branch of the spool's sign (supply when the
+`pneumatics.flow.chamber_flux` on the branch of the spool's sign (supply when the
 spool is >= 0, exhaust when < 0); with the pressures inside (Pe, Ps) both are
 > 0, so every "gain" below is > 0 and the sign of a spool command equals the
 sign of its numerator. The laws therefore pick the branch from the sign of the
@@ -64,8 +64,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import pneumatics
-from ._common import chamber_lengths, check_gains, check_layout, saturate
+from pneumatics import flow
+from pneumatics.cylinder import chamber_lengths
+
+from ._common import check_gains, check_layout, saturate
 from .types import Command, CylinderParams, Reference, State, ValveLayout
 
 _FLOOR_RATIO = 1e-9  # gains below this fraction of the nominal are treated as "no authority"
@@ -142,7 +144,7 @@ class _Linearising:
                 - self._k3 * (accel - ref.theta3))
 
     def _flux(self, pressure: float, branch: float) -> float:
-        return pneumatics.chamber_flux(pressure, branch, self._ps, self._pe, self._sqrt_t,
+        return flow.chamber_flux(pressure, branch, self._ps, self._pe, self._sqrt_t,
                                        self._cr, self._ck, self._k)
 
 

@@ -17,8 +17,8 @@ from pathlib import Path
 import can
 import cantools
 
-from controllers.types import ValveLayout
 from drivers.codec import MessageCodec, Values
+from pneumatics.cylinder import ValveLayout
 
 DEFAULT_DBC = Path(__file__).with_name("rig.dbc")
 

@@ -11,7 +11,7 @@ in n equal substeps. The hybrid modes are switched at substep level:
 - held (static friction or an end stop): x1 frozen, x2 = 0, pressures integrate;
   breakaway is located the same way on hold_excess (a stop takes any outward force).
 
-Every function here and in model/valve/friction/controllers.pneumatics is plain
+Every function here and in model/valve/friction/pneumatics.flow is plain
 Python over `math`; compiled() recompiles the same code objects with numba
 (cache=True). The cache name carries a hash of all those sources, because numba
 alone does not notice a change in a callee's module.
@@ -25,7 +25,6 @@ import sys
 import types
 from collections.abc import Callable
 
-from controllers import pneumatics
 from plant_emulator import friction, model, valve
 from plant_emulator.friction import profile_value  # noqa: F401  (rebound when compiling)
 from plant_emulator.model import (
@@ -45,6 +44,7 @@ from plant_emulator.model import (
     sliding_acceleration,
 )
 from plant_emulator.valve import flow_opening, spool_after, spool_target
+from pneumatics import flow
 
 # State vector layout of the compiled integrator.
 S_X1, S_X2, S_X3, S_X4, S_SPOOL_A, S_SPOOL_B, S_HELD, S_DIRECTION, S_AT_STOP, S_ACCEL = range(10)
@@ -243,7 +243,7 @@ def advance_interval(y, p, command_a: float, command_b: float, dt: float, subste
 # --- numba compilation of the very functions above ---------------------------------
 
 _COMPILE_ORDER: tuple[Callable, ...] = (
-    pneumatics.flow_ratio, pneumatics.orifice_flux, pneumatics.chamber_flux,
+    flow.flow_ratio, flow.orifice_flux, flow.chamber_flux,
     valve.spool_target, valve.spool_after, valve.flow_opening,
     friction.profile_value,
     model.static_friction, model.coulomb_friction, model.breakaway_threshold, model.pressure_force,
@@ -259,7 +259,7 @@ _compiled: dict[str, Callable] = {}
 
 def _source_hash() -> str:
     digest = hashlib.sha1()
-    for module in (pneumatics, valve, friction, model, sys.modules[__name__]):
+    for module in (flow, valve, friction, model, sys.modules[__name__]):
         digest.update(inspect.getsource(module).encode())
     return digest.hexdigest()[:10]
 
@@ -273,7 +273,7 @@ def compiled() -> Callable:
         for fn in _COMPILE_ORDER:
             scope = dict(fn.__globals__)
             scope.update(_compiled)
-            # Cache files of every clone (controllers.pneumatics' too) live next to this module;
+            # Cache files of every clone (pneumatics.flow's too) live next to this module;
             # the source hash in the name tracks changes to the callees' files.
             code = fn.__code__.replace(co_filename=__file__)
             clone = types.FunctionType(code, scope, fn.__name__, fn.__defaults__, fn.__closure__)

@@ -1,7 +1,7 @@
 """Plant parameters, state and the right-hand side of Eqs (1a)-(1d) (READING.md errata applied).
 
 Where each number lives (one source of truth each):
-- CylinderParams (controllers.types): geometry, air, supply/exhaust, orifice constants,
+- CylinderParams (pneumatics.cylinder): geometry, air, supply/exhaust, orifice constants,
   viscous coefficient Kf (viscous_nspm), spool stroke limit (max_spool_m), valve layout.
 - FrictionParams: static and Coulomb magnitudes and their position profiles only.
 - ValveParams: spool lag, null offset, dead band and the stuck-spool fault only.
@@ -12,7 +12,7 @@ Chamber A is on the negative side: volume Aa (l/2 + x1 + Delta); B: Ab (l/2 - x1
     x3' = -k [x3 x2 - (R Ts / Aa) Cd C0 w_a f^(x3, u1) u1] / (l/2 + x1 + Delta)
     x4' =  k [x4 x2 + (R Ts / Ab) Cd C0 w_b f^(x4, u2) u2] / (l/2 - x1 + Delta)
 
-with f^ = controllers.pneumatics.chamber_flux (signed: reverse flow is negative)
+with f^ = pneumatics.flow.chamber_flux (signed: reverse flow is negative)
 and u1, u2 the valves' flow openings (5-port: u2 = -u1).
 
 The hot functions read a flat float64 "packed" parameter vector (see pack_params)
@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.pneumatics import chamber_flux
-from controllers.types import CylinderParams, ValveLayout
 from plant_emulator.friction import FrictionParams, profile_value
 from plant_emulator.valve import ValveParams
+from pneumatics.cylinder import CylinderParams, ValveLayout
+from pneumatics.flow import chamber_flux
 
 # Packed parameter vector layout (indices are module constants: numba freezes them).
 I_MASS, I_AREA_A, I_AREA_B, I_HALF_STROKE, I_DEAD_LENGTH = 0, 1, 2, 3, 4

@@ -1,7 +1,7 @@
 """The frictionless cylinder of (1a)-(1d), written out for the tests only.
 
-Independent of the laws' code: it uses nothing from controllers but the
-orifice flux of controllers.pneumatics (the definition both sides share).
+Independent of the laws' code: it uses nothing from controllers but its data types, and the
+orifice flux of pneumatics.flow (the definition both sides share).
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from controllers import pneumatics
 from controllers.types import Command, CylinderParams, State, ValveLayout
+from pneumatics.flow import chamber_flux
 
 
 def valve_openings(cylinder: CylinderParams, command: Command) -> tuple[float, float]:
@@ -28,10 +28,10 @@ def rhs(cylinder: CylinderParams, x: np.ndarray | list[float], u1: float, u2: fl
     c = cylinder
     x1, x2, x3, x4 = (float(v) for v in x)
     sqrt_t = math.sqrt(c.temperature_k)
-    fa = pneumatics.chamber_flux(x3, u1, c.supply_pa, c.exhaust_pa, sqrt_t, c.critical_ratio,
-                                 c.subsonic_coefficient, c.heat_ratio)
-    fb = pneumatics.chamber_flux(x4, u2, c.supply_pa, c.exhaust_pa, sqrt_t, c.critical_ratio,
-                                 c.subsonic_coefficient, c.heat_ratio)
+    fa = chamber_flux(x3, u1, c.supply_pa, c.exhaust_pa, sqrt_t, c.critical_ratio,
+                      c.subsonic_coefficient, c.heat_ratio)
+    fb = chamber_flux(x4, u2, c.supply_pa, c.exhaust_pa, sqrt_t, c.critical_ratio,
+                      c.subsonic_coefficient, c.heat_ratio)
     la = c.half_stroke_m + x1 + c.dead_length_m
     lb = c.half_stroke_m - x1 + c.dead_length_m
     flow = c.gas_constant * c.temperature_k * c.discharge_coefficient * c.sonic_coefficient

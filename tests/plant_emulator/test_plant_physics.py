@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from controllers.pneumatics import chamber_flux, flow_ratio
 from controllers.types import CylinderParams, ValveLayout
 from plant_emulator import (
     FrictionParams,
@@ -21,6 +20,7 @@ from plant_emulator import (
     paper_initial_state,
 )
 from plant_emulator.valve import flow_opening
+from pneumatics.flow import chamber_flux, flow_ratio
 
 CYL = CylinderParams()
 AREA = CYL.area_a_m2
