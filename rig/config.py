@@ -514,6 +514,9 @@ class Logging(_Section):
 class Simulate(_Section):
     sensors: Literal["ideal", "modelled"] = "ideal"
     substep_s: float = Field(2.5e-4, ge=1e-7, le=0.1)
+    # The plant's integrator: numba (fast steps, ~1 s to load once per process), plain python
+    # (no start-up), or auto: python for short runs, numba once it pays (plant_emulator.plant.choose_kernel).
+    plant_kernel: Literal["auto", "numba", "python"] = "auto"
 
 
 class RigConfig(_Section):
