@@ -184,10 +184,18 @@ def _granted(value: object) -> str:
     return str(value)
 
 
+def _rows(key: str, value: object) -> list[tuple[str, str, str]]:
+    """One row per figure; a mapping that says what was asked and what was granted gets a row for each."""
+    if isinstance(value, Mapping) and "asked" in value and "granted" in value:
+        label = _DISPLAY.get(key, (key.replace("_", " "),))[0]
+        return [(f"{label} asked", str(value["asked"]), ""), (f"{label} granted", str(value["granted"]), "")]
+    return [_format_value(key, value)]
+
+
 def format_summary(summary: Mapping[str, object]) -> str:
     """A readable aligned table, known figures first in a fixed order, the rest after."""
     keys = [k for k in SUMMARY_KEYS if k in summary] + [k for k in summary if k not in SUMMARY_KEYS]
-    rows = [_format_value(k, summary[k]) for k in keys]
+    rows = [row for k in keys for row in _rows(k, summary[k])]
     width = max((len(r[0]) for r in rows), default=0)
     value_width = max((len(r[1]) for r in rows if len(r[1]) < 24), default=0)
     return "\n".join(f"{label:<{width}}  {value:>{value_width}} {unit}".rstrip() for label, value, unit in rows)

@@ -306,12 +306,26 @@ class Trajectory(_Section):
 
 
 class Realtime(_Section):
-    sched_fifo: bool = False
-    priority: int = Field(50, ge=1, le=99)
-    cpu: int | None = Field(None, ge=0, le=4095)
-    lock_memory: bool = False
+    """Real time by default (as ros2_control): each option refused is one warning, and the run goes on."""
+
+    enabled: bool = True                   # false: ask for none of the options below (gc stays enabled)
+    sched_fifo: bool = True
+    priority: int = Field(50, ge=1, le=99)            # rig run's loop
+    emulator_priority: int = Field(40, ge=1, le=99)   # rig emulate: below the loop, which comes first
+    # One CPU each; auto: with 2+ CPUs the loop takes the last, the emulator the first; null: not pinned.
+    cpu: int | Literal["auto"] | None = Field("auto", union_mode="left_to_right")
+    emulator_cpu: int | Literal["auto"] | None = Field("auto", union_mode="left_to_right")
+    lock_memory: bool = True
     gc: Literal["enabled", "frozen", "disabled"] = "frozen"
     spin_s: float = Field(2.0e-4, ge=0, le=0.05)    # sleep to this long before the deadline, then spin
+
+    @model_validator(mode="after")
+    def _cpus_exist(self) -> Realtime:
+        for name in ("cpu", "emulator_cpu"):
+            value = getattr(self, name)
+            if isinstance(value, int) and not 0 <= value <= 4095:
+                raise ValueError(f"{name}: a CPU number is 0 to 4095, got {value}")
+        return self
 
 
 class Loop(_Section):
