@@ -290,6 +290,17 @@ class Controller(_Section):
         return self
 
 
+class Approach(_Section):
+    """Before tracking: the move from where the piston is to the trajectory's start (a jerk-limited double S)."""
+
+    enabled: bool = True     # false: refuse to start away from the trajectory's start (as `rig run --no-approach`)
+    max_velocity_mps: float = Field(0.25, gt=0, le=10)
+    max_acceleration_mps2: float = Field(1.0, gt=0, le=1000)
+    max_jerk_mps3: float = Field(10.0, gt=0, le=1e5)
+    settle_s: float = Field(0.2, ge=0, le=60)      # hold at the start before tracking: the approach's lag dies out
+    tolerance_m: float = Field(1.0e-3, ge=0, le=0.1)   # closer than this to the start: no approach
+
+
 class Trajectory(_Section):
     kind: Literal["cosine", "point_to_point", "sine", "segments"] = "cosine"
     duration_s: float = Field(2.0, gt=0, le=MAX_RUN_S)
@@ -300,6 +311,7 @@ class Trajectory(_Section):
     end_m: float = Field(0.0, ge=-10, le=10)
     segments: list[dict[str, Any]] = Field(default_factory=list, max_length=10_000)
     hold_s: float = Field(0.0, ge=0, le=MAX_RUN_S)       # run on after the trajectory ends, holding its end
+    approach: Approach = Approach()
 
 
 # -------------------------------------------------------------- loop, safety, bus
