@@ -1,22 +1,25 @@
 """Fast, column-wise reading of a run log.
 
-Reads the file front to back with mcap's stream reader, so a log without a
-summary (writer killed, disk full) reads up to its last complete chunk just
-like a finished one. /cycle payloads have one fixed size, so they are joined
+Reads the file with logs.mcap_scan: every chunk's CRC is checked and every
+intact chunk is read, before and after any damage, so a log without a summary
+(writer killed, disk full) or with a damaged chunk reads like a finished one
+less what is named in `Run.damage`. /cycle payloads have one fixed size, so they are joined
 and viewed with one numpy structured dtype: every field becomes a column
 without a per-record Python loop.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
-from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
+from logs.mcap_scan import Damage, LogError, damage_line, scan_mcap
 from logs.mcap_sink import CALIBRATION_ATTACHMENT, CONFIG_ATTACHMENT, RUN_METADATA_NAME, USER_METADATA_NAME
 from logs.record import CanFrame, Event, LoopStats
 from logs.schema import (
@@ -78,8 +81,10 @@ class Run:
     calibration: dict
     version: str
     metadata: dict[str, dict[str, str]]
-    complete: bool  # the file had its footer (closed properly)
-    read_error: str | None = None  # why reading stopped early, for a truncated file
+    complete: bool  # the file had its footer (closed properly) and no damage
+    read_error: str | None = None  # the damage in one line, if any
+    damage: list[Damage] = field(default_factory=list)
+    cycles_expected: int | None = None  # /cycle messages the file's summary counts, when it survived
     schemas: dict[str, str] = field(default_factory=dict)  # topic -> ros2msg text
 
     @property
@@ -98,34 +103,34 @@ class _Raw:
     attachments: dict[str, bytes] = field(default_factory=dict)
     complete: bool = False
     error: str | None = None
+    damage: list[Damage] = field(default_factory=list)
+    cycles_expected: int | None = None
 
 
 def _scan(path: str) -> _Raw:
     raw = _Raw()
-    with open(path, "rb") as stream:
-        reader = StreamReader(stream, record_size_limit=1 << 30)
-        try:
-            for record in reader.records:
-                if isinstance(record, Message):
-                    topic = raw.topics.get(record.channel_id)
-                    if topic is not None:
-                        raw.payloads[topic].append(record.data)
-                        raw.log_times[topic].append(record.log_time)
-                elif isinstance(record, Channel):
-                    raw.topics[record.id] = record.topic
-                    raw.channel_schema[record.id] = record.schema_id
-                    raw.payloads.setdefault(record.topic, [])
-                    raw.log_times.setdefault(record.topic, [])
-                elif isinstance(record, Schema):
-                    raw.schemas[record.id] = record
-                elif isinstance(record, Metadata):
-                    raw.metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Attachment):
-                    raw.attachments[record.name] = bytes(record.data)
-                elif isinstance(record, Footer):
-                    raw.complete = True
-        except Exception as exc:  # a truncated tail: keep everything before it
-            raw.error = f"{type(exc).__name__}: {exc}"
+    scan = scan_mcap(path, cycle_topic=CYCLE_TOPIC)
+    for record in scan.records:
+        if isinstance(record, Message):
+            topic = raw.topics.get(record.channel_id)
+            if topic is not None:
+                raw.payloads[topic].append(record.data)
+                raw.log_times[topic].append(record.log_time)
+        elif isinstance(record, Channel) and record.id not in raw.topics:
+            raw.topics[record.id] = record.topic
+            raw.channel_schema[record.id] = record.schema_id
+            raw.payloads.setdefault(record.topic, [])
+            raw.log_times.setdefault(record.topic, [])
+        elif isinstance(record, Schema):
+            raw.schemas.setdefault(record.id, record)
+        elif isinstance(record, Metadata):
+            raw.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Attachment):
+            raw.attachments[record.name] = bytes(record.data)
+    raw.complete = scan.complete
+    raw.damage = scan.damage
+    raw.error = damage_line(scan.damage)
+    raw.cycles_expected = scan.cycles_expected
     return raw
 
 
@@ -139,6 +144,15 @@ def _cycle_columns(raw: _Raw, schema_text: str) -> tuple[dict[str, np.ndarray], 
     order = np.argsort(times, kind="stable")
     table, times = table[order], times[order]
     return {name: np.ascontiguousarray(table[name]) for name in dtype.names}, times
+
+
+def _share_unknown_losses(damage: list[Damage], expected: int | None, read: int) -> list[Damage]:
+    """The summary counts the cycles written: what is missing belongs to the one damage whose count is unknown."""
+    unknown = [d for d in damage if d.cycles_lost is None]
+    if expected is None or len(unknown) != 1:
+        return damage
+    rest = expected - read - sum(d.cycles_lost or 0 for d in damage)
+    return [dataclasses.replace(d, cycles_lost=max(rest, 0)) if d is unknown[0] else d for d in damage]
 
 
 def _frames(payloads: list[bytes]) -> Frames:
@@ -167,20 +181,31 @@ def _frames(payloads: list[bytes]) -> Frames:
 
 
 def read_run(path: str | os.PathLike) -> Run:
-    """Read a run log (finished or truncated) into column arrays."""
+    """Read a run log (finished, truncated or damaged) into column arrays; LogError if nothing is readable."""
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise ValueError(f"no such log file: {path}")
+    try:
+        return _read_run(path)
+    except LogError:
+        raise
+    except (ValueError, KeyError, struct.error, UnicodeDecodeError) as exc:
+        raise LogError(f"{path}: intact records that do not decode as a rig run log ({exc})") from None
+
+
+def _read_run(path: str) -> Run:
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise LogError(f"{path}: no such log file")
     raw = _scan(path)
     if not raw.topics and raw.error:
-        raise ValueError(f"{path} is not a readable MCAP run log ({raw.error})")
+        raise LogError(f"{path}: no channel survives; not a readable run log ({raw.error})")
     schemas = {
         topic: raw.schemas[raw.channel_schema[cid]].data.decode() for cid, topic in raw.topics.items()
         if raw.channel_schema[cid] in raw.schemas
     }
     if CYCLE_TOPIC not in schemas:
-        raise ValueError(f"{path} has no {CYCLE_TOPIC} channel: not a rig run log")
+        raise LogError(f"{path}: has no {CYCLE_TOPIC} channel, not a rig run log")
     cycles, cycle_times = _cycle_columns(raw, schemas[CYCLE_TOPIC])
+    damage = _share_unknown_losses(raw.damage, raw.cycles_expected, len(cycle_times))
     run_meta = raw.metadata.get(RUN_METADATA_NAME, {})
     calibration_raw = raw.attachments.get(CALIBRATION_ATTACHMENT)
     return Run(
@@ -195,7 +220,9 @@ def read_run(path: str | os.PathLike) -> Run:
         version=run_meta.get("version", ""),
         metadata=raw.metadata,
         complete=raw.complete,
-        read_error=raw.error,
+        read_error=damage_line(damage),
+        damage=damage,
+        cycles_expected=raw.cycles_expected,
         schemas=schemas,
     )
 

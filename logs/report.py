@@ -56,8 +56,11 @@ def report_run(run: Run, max_spool_m: float | None = None) -> dict:
             "warnings": sum(1 for e in run.events if int(e.level) >= 1 and not e.kind.startswith("trip")),
         }
     )
+    figures["log_damage"] = [d.as_dict() for d in run.damage]
     if run.read_error:
-        figures["log_read_stopped"] = run.read_error
+        figures["log_damage_line"] = run.read_error
+    if run.cycles_expected is not None:
+        figures["log_cycles_written"] = run.cycles_expected
     return figures
 
 

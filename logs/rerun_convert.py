@@ -150,16 +150,17 @@ def _log_events(rec: rr.RecordingStream, run: Run) -> None:
 
 
 def _description(run: Run) -> str:
-    status = "complete" if run.complete else f"truncated ({run.read_error or 'no footer'})"
+    status = "complete" if run.complete else (run.read_error or "cut short (no footer)")
     return (
         f"# Run {Path(run.path).name}\n\nsoftware {run.version or '?'}, {run.n_cycles} cycles, {status}\n\n"
         f"## Config\n\n```yaml\n{run.config_yaml}\n```\n"
     )
 
 
-def save_rrd(path_mcap: str | os.PathLike, out_rrd: str | os.PathLike, application_id: str = APPLICATION_ID) -> Path:
-    """Convert a run log to an .rrd file that opens with the layout above."""
-    run = read_run(path_mcap)
+def save_rrd(path_mcap: str | os.PathLike, out_rrd: str | os.PathLike, application_id: str = APPLICATION_ID,
+             run: Run | None = None) -> Path:
+    """Convert a run log (or the Run already read from it) to an .rrd file that opens with the layout above."""
+    run = run if run is not None else read_run(path_mcap)
     rec = rr.RecordingStream(application_id, recording_id=Path(run.path).stem)
     rec.save(os.fspath(out_rrd), default_blueprint=blueprint())
     to_recording(run, application_id, rec)

@@ -1,16 +1,26 @@
 """`rig` command line: thin wrappers over the library (like python-can's can.logger).
 
-Every user error ends as one line on stderr and exit code 2; a trip ends with
-its reason and exit code 1; a traceback means a bug of ours.
+Exit codes: 0 done; 1 a trip (its reason on stderr); 2 a user error (one line
+naming the key, file or argument); 3 an internal error (a bug of ours: one
+line, the traceback in a file named on that line, and on stderr with --debug);
+130 interrupted. The valve is put safe on every one of these paths by the
+loop and `rig run` themselves, before the error reaches this module.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import json
+import logging
+import os
 import sys
+import tempfile
+import traceback
 from collections.abc import Callable
 from typing import Any
+
+EXIT_OK, EXIT_TRIP, EXIT_USER_ERROR, EXIT_INTERNAL_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -18,22 +28,74 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not hasattr(args, "handler"):
         parser.print_help()
-        return 2
+        return EXIT_USER_ERROR
+    _route_library_logging(args.debug)
     try:
         return args.handler(args)
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except _user_errors() as exc:
-        print(f"rig {args.command}: {exc}", file=sys.stderr)
-        return 2
+        print(f"rig {args.command}: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except Exception as exc:  # a bug of ours: one line, the detail in a file (and on stderr with --debug)
+        detail = _save_traceback(args.command)
+        if args.debug:
+            traceback.print_exc()
+        where = f"; traceback in {detail}" if detail else ""
+        print(f"rig {args.command}: internal error: {type(exc).__name__}: {_one_line(exc)}{where} "
+              "(rerun with --debug to print it)", file=sys.stderr)
+        return EXIT_INTERNAL_ERROR
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 400 else text[:397] + "..."
+
+
+def _save_traceback(command: str) -> str | None:
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    try:
+        fd, path = tempfile.mkstemp(prefix=f"rig-{command}-error-{stamp}-", suffix=".txt")
+        with os.fdopen(fd, "w") as out:
+            traceback.print_exc(file=out)
+            for line in _LIBRARY_LOG.lines:
+                print(line, file=out)
+        return path
+    except OSError:
+        return None
+
+
+class _Remember(logging.Handler):
+    """Keeps the libraries' log lines (python-can's, say) for an internal error's detail file."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if len(self.lines) < 1000:
+            self.lines.append(f"{record.levelname} {record.name}: {record.getMessage()}")
+
+
+_LIBRARY_LOG = _Remember()
+
+
+def _route_library_logging(debug: bool) -> None:
+    """Libraries' warnings (python-can prints one when a bus fails to open) go to stderr only with --debug."""
+    root = logging.getLogger()
+    if _LIBRARY_LOG not in root.handlers:
+        root.addHandler(_LIBRARY_LOG)
+    if debug:
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr)
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
+    from logs.mcap_scan import LogError
     from rig.config import ConfigError
     from rig.rig_io import RigIOError
 
-    errors: list[type[BaseException]] = [ConfigError, RigIOError, FileNotFoundError]
+    errors: list[type[BaseException]] = [ConfigError, RigIOError, LogError, FileNotFoundError]
     try:
         from drivers.bus import BusOpenError
         errors.append(BusOpenError)
@@ -44,10 +106,13 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rig", description="Servo-pneumatic HIL rig: simulate, emulate, run, review.")
+    parser.add_argument("--debug", action="store_true", help="print the traceback of an internal error")
     sub = parser.add_subparsers(dest="command")
 
     def add(name: str, handler: Callable[[argparse.Namespace], int], help_text: str, config: bool = True) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="print the traceback of an internal error")
         if config:
             p.add_argument("config", help="rig config (YAML), e.g. configs/paper.yaml")
             p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -61,7 +126,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-log", action="store_true", help="write no log")
 
     p = add("run", _run, "run the loop against whatever answers on the configured CAN bus")
-    p.add_argument("--duration", type=float, metavar="S", help="run for S seconds (holding the trajectory's end)")
+    p.add_argument("--duration", metavar="S", help="run for S seconds (holding the trajectory's end)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--log", metavar="OUT.mcap", help="write the run's MCAP log here (default: logging.directory)")
     p.add_argument("--no-log", action="store_true", help="write no log")
@@ -69,7 +134,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
     p = add("emulate", _emulate, "impersonate the rig's devices on the CAN bus (plant emulator)")
-    p.add_argument("--duration", type=float, metavar="S", help="exit after S seconds (default: until stopped)")
+    p.add_argument("--duration", metavar="S", help="exit after S seconds (default: until stopped)")
     p.add_argument("--lockstep", action="store_true", help="advance exactly one loop period per SYNC")
     p.add_argument("--fault", dest="faults", action="append", default=[], metavar="NAME=VALUE",
                    help="inject a fault, e.g. --fault drop_rate=0.01 --fault stuck_encoder_after_s=1")
@@ -95,7 +160,7 @@ def _print_summary(summary: dict[str, Any], as_json: bool) -> None:
     else:
         from logs.summary import format_summary
 
-        print(format_summary(summary))
+        print(format_summary({k: v for k, v in summary.items() if k != "log_damage"}))   # the line says it
 
 
 def _json_default(value: Any) -> Any:
@@ -109,6 +174,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from rig.simulate import simulate
 
     config = load_config(args.config, args.overrides)
+    _warn_widened(config)
     outcome = simulate(config, log_path=args.log, write_log=not args.no_log)
     _print_summary(outcome.summary, args.json)
     if outcome.trip:
@@ -118,11 +184,13 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from rig.config import load_config
+    from rig.config import check_duration, load_config
     from rig.run import run
 
+    duration_s = check_duration(args.duration)
     config = load_config(args.config, args.overrides)
-    outcome = run(config, duration_s=args.duration, log_path=args.log, write_log=not args.no_log,
+    _warn_widened(config)
+    outcome = run(config, duration_s=duration_s, log_path=args.log, write_log=not args.no_log,
                   live_view=args.rerun, progress=not (args.quiet or args.json), restore_signals=False)
     _print_summary(outcome.summary, args.json)
     if outcome.trip:
@@ -132,31 +200,47 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _emulate(args: argparse.Namespace) -> int:
-    from rig.config import load_config
+    from rig.config import check_duration, load_config
     from rig.emulate import emulate
 
+    duration_s = check_duration(args.duration)
     overrides = list(args.overrides) + [f"emulator.faults.{item}" for item in args.faults]
     if args.lockstep:
         overrides.append("loop.lockstep=true")
     config = load_config(args.config, overrides)
-    return emulate(config, duration_s=args.duration)
+    return emulate(config, duration_s=duration_s)
+
+
+def _warn_widened(config) -> None:
+    for line in config.widened_limits():
+        print(f"warning: {line}", file=sys.stderr)
+
+
+def _warn_damage(line: str | None, command: str) -> None:
+    if line:
+        print(f"rig {command}: {line}", file=sys.stderr)
 
 
 def _report(args: argparse.Namespace) -> int:
     from logs.report import report
 
-    _print_summary(report(args.log), args.json)
+    figures = report(args.log)
+    _print_summary(figures, args.json)
+    _warn_damage(figures.get("log_damage_line"), "report")
     return 0
 
 
 def _review(args: argparse.Namespace) -> int:
     from logs import rerun_convert
+    from logs.reader import read_run
 
+    run = read_run(args.log)
+    _warn_damage(run.read_error, "review")
     if args.screenshot:
         rerun_convert.screenshot(args.log, args.screenshot)
         print(f"wrote {args.screenshot}")
     if args.save:
-        rerun_convert.save_rrd(args.log, args.save)
+        rerun_convert.save_rrd(args.log, args.save, run=run)
         print(f"wrote {args.save}")
     if not (args.save or args.screenshot):
         rerun_convert.open_viewer(args.log)
@@ -167,7 +251,8 @@ def _recover(args: argparse.Namespace) -> int:
     from logs.recover import recover
 
     result = recover(args.log, args.out)
-    print(f"recovered into {args.out}: {result}")
+    print(f"recovered into {args.out}: {result.line()}")
+    _warn_damage(result.stopped_because, "recover")
     return 0
 
 

@@ -137,7 +137,7 @@ def test_recover_refuses_nonsense(tmp_path):
     with pytest.raises(ValueError, match="no such log file"):
         recover(tmp_path / "none.mcap", tmp_path / "out.mcap")
     (tmp_path / "same.mcap").write_bytes(b"x")
-    with pytest.raises(ValueError, match="must differ"):
+    with pytest.raises(ValueError, match="other than the source"):
         recover(tmp_path / "same.mcap", tmp_path / "same.mcap")
 
 

@@ -87,5 +87,5 @@ def test_user_errors_are_clear(tmp_path):
     with pytest.raises(ValueError, match="no such log file"):
         read_run(tmp_path / "missing.mcap")
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
-    with pytest.raises(ValueError, match="not a readable MCAP"):
+    with pytest.raises(ValueError, match="not an MCAP file"):
         read_run(tmp_path / "junk.mcap")
