@@ -137,9 +137,15 @@ class _Linearising:
     def reset(self) -> None:
         self.requested_spool_m = (0.0,) * self.layout.valve_count
 
-    def _virtual_input(self, x1: float, x2: float, x3: float, x4: float, ref: Reference) -> float:
-        """V = omega - K e with e = measured - desired (erratum 4)."""
-        accel = (-self._kf * x2 + self._aa * x3 - self._ab * x4) * self._inv_mass
+    def _virtual_input(self, x1: float, x2: float, x3: float, x4: float, ref: Reference,
+                       friction: float = 0.0) -> float:
+        """V = omega - K e with e = measured - desired (erratum 4).
+
+        A known friction force d enters only the acceleration x2' = z3 - d/M fed back in e3:
+        the law's cancellation of z3' stays exact (z3 holds x2' only through -Kf x2'/M, and
+        with e3 from the true acceleration the error obeys e' = (A1 - B1 K) e - B1 d'/M).
+        """
+        accel = (-self._kf * x2 + self._aa * x3 - self._ab * x4 - friction) * self._inv_mass
         return (ref.omega - self._k1 * (x1 - ref.theta1) - self._k2 * (x2 - ref.theta2)
                 - self._k3 * (accel - ref.theta3))
 
@@ -166,7 +172,7 @@ class FeedbackLinearisation5Port(_Linearising):
         x1, x2, x3, x4 = state.x1, state.x2, state.x3, state.x4
         la, lb = chamber_lengths(x1, self._half, self._dead)
         drift = self._k * x2 * (self._aa * x3 / la + self._ab * x4 / lb) * self._inv_mass
-        numerator = drift + self._virtual_input(x1, x2, x3, x4, reference)
+        numerator = drift + self._virtual_input(x1, x2, x3, x4, reference, state.friction_n)
         branch = 1.0 if numerator >= 0.0 else -1.0
         psi = self._psi(x3, x4, la, lb, branch)
         u = numerator / (psi if psi > self._psi_floor else self._psi_floor)
@@ -216,7 +222,7 @@ class FeedbackLinearisationTwoValve(_Linearising):
         # (17): valve A linearises z3, cancelling the B-chamber flow actually commanded.
         drift = k * x2 * (self._aa * x3 / la + self._ab * x4 / lb) * self._inv_mass
         numerator_a = (drift + self._ab * self._inv_mass * gb * u2_sent
-                       + self._virtual_input(x1, x2, x3, x4, reference))
+                       + self._virtual_input(x1, x2, x3, x4, reference, state.friction_n))
         ga = self._gain_a(x3, la, 1.0 if numerator_a >= 0.0 else -1.0)
         u1 = self._mass * numerator_a / (self._aa * (ga if ga > self._ga_floor else self._ga_floor))
         self.requested_spool_m = (u1, u2)

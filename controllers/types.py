@@ -20,7 +20,9 @@ class State:
     """The plant state as the controller sees it (estimated from the sensors).
 
     x1 position [m], x2 velocity [m/s], x3 = Pa, x4 = Pb [Pa absolute],
-    a measured acceleration [m/s^2] (nan when no estimate exists).
+    a measured acceleration [m/s^2] (nan when no estimate exists), friction_n: a known
+    force [N] opposing +x motion besides Kf x2 (an observer's lumped friction estimate; the
+    linearising laws take it into the acceleration they feed back).
     """
 
     x1: float
@@ -28,6 +30,7 @@ class State:
     x3: float
     x4: float
     a: float = math.nan
+    friction_n: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -7,6 +7,7 @@ from typing import Any
 
 from controllers.estimator import EstimatorParams, build_estimator
 from controllers.friction import FrictionCompensationParams
+from controllers.observer import ForceObserverParams, observer_bandwidth
 from controllers.pid import PidParams
 from controllers.registry import ControllerSettings, build_controller, build_trajectory
 from controllers.types import Controller, CylinderParams, Trajectory, ValveLayout
@@ -86,8 +87,11 @@ def controller(config: cfg.RigConfig) -> Controller:
     c = config.controller
     settings = ControllerSettings(
         poles=tuple(c.poles),
-        friction_compensation=c.friction_compensation,
+        friction_compensation=c.friction_compensation or "off",
         friction=FrictionCompensationParams(kappa=c.kappa, x1max_m=c.x1max_m),
+        observer=observer_params(config),
+        hold_window_m=c.observer.hold_window_m,
+        hold_enabled=c.observer.hold,
         mu=c.mu,
         eta=c.eta,
         q=c.q,
@@ -99,6 +103,22 @@ def controller(config: cfg.RigConfig) -> Controller:
         return build_controller(c.name, cylinder_params(config.plant), settings)
     except ValueError as exc:
         raise ConfigError(f"controller.name: {exc}") from None
+
+
+def observer_params(config: cfg.RigConfig) -> ForceObserverParams:
+    """controller.observer.*; a null bandwidth is derived from the tracking poles and the loop period."""
+    o, period, friction = config.controller.observer, config.loop.period_s, config.plant.friction
+    bandwidth = o.bandwidth_rad_s or observer_bandwidth(tuple(config.controller.poles), period)
+    try:
+        return ForceObserverParams(sample_period_s=period, bandwidth_rad_s=bandwidth, model=o.model,
+                                   static_n=_largest(friction.static_n, friction.static_profile),
+                                   coulomb_n=_largest(friction.coulomb_n, friction.coulomb_profile))
+    except ValueError as exc:
+        raise ConfigError(f"controller.observer: {exc}") from None
+
+
+def _largest(scalar: float, profile: list | None) -> float:
+    return max(force for _, force in profile) if profile else scalar
 
 
 def estimator_params(config: cfg.RigConfig) -> EstimatorParams:
