@@ -12,6 +12,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from .types import CylinderParams, Reference
@@ -124,6 +125,92 @@ class Hold:
         return self.start_m, self.start_m
 
 
+class JerkLimitedMove:
+    """Rest-to-rest move start -> end, time-optimal under |v| <= v_max, |a| <= a_max, |j| <= j_max.
+
+    The double-S profile (Biagiotti & Melchiorri, Trajectory Planning for Automatic Machines and
+    Robots, 2008, Sec. 3.4): jerk +-j_max or 0 in seven phases, acceleration and velocity continuous
+    (acceleration ramps, then cruise, then the mirror image). Short moves never reach a_max or v_max:
+    the phases shrink, the limits still hold. This is how a rig approaches a trajectory's start
+    from wherever the piston is.
+    """
+
+    def __init__(self, start_m: float, end_m: float, max_velocity_mps: float, max_acceleration_mps2: float,
+                 max_jerk_mps3: float) -> None:
+        self.start_m = _finite("start_m", start_m)
+        self.end_m = _finite("end_m", end_m)
+        v_max = _positive("max_velocity_mps", max_velocity_mps)
+        a_max = _positive("max_acceleration_mps2", max_acceleration_mps2)
+        j_max = _positive("max_jerk_mps3", max_jerk_mps3)
+        distance = abs(self.end_m - self.start_m)
+        if distance == 0.0:
+            raise ValueError("a move needs distinct start_m and end_m")
+        ramp_s, accelerate_s, cruise_s = _double_s_times(distance, v_max, a_max, j_max)
+        sign = 1.0 if self.end_m > self.start_m else -1.0
+        jerk = sign * j_max
+        constant_s = accelerate_s - 2.0 * ramp_s
+        phases = ((ramp_s, jerk), (constant_s, 0.0), (ramp_s, -jerk), (cruise_s, 0.0),
+                  (ramp_s, -jerk), (constant_s, 0.0), (ramp_s, jerk))
+        self._knots: list[float] = []
+        self._states: list[tuple[float, float, float, float]] = []   # (position, velocity, acceleration, jerk)
+        t, position, velocity, acceleration = 0.0, self.start_m, 0.0, 0.0
+        for length, j in phases:
+            if length <= 0.0:
+                continue
+            self._knots.append(t)
+            self._states.append((position, velocity, acceleration, j))
+            position, velocity, acceleration = _integrate(position, velocity, acceleration, j, length)
+            t += length
+        self.duration_s = t
+        self.peak_velocity_mps = _double_s_peak_velocity(ramp_s, accelerate_s, cruise_s, v_max, j_max, a_max)
+
+    def local(self, tau: float) -> tuple[float, float, float, float]:
+        if tau >= self.duration_s:
+            return self.end_m, 0.0, 0.0, 0.0       # exact, not the integration's rounding
+        index = max(0, bisect.bisect_right(self._knots, tau) - 1)
+        position, velocity, acceleration, jerk = self._states[index]
+        position, velocity, acceleration = _integrate(position, velocity, acceleration, jerk,
+                                                      tau - self._knots[index])
+        return position, velocity, acceleration, jerk
+
+    def position_range(self) -> tuple[float, float]:
+        return min(self.start_m, self.end_m), max(self.start_m, self.end_m)   # monotonic: no overshoot
+
+
+def _integrate(position: float, velocity: float, acceleration: float, jerk: float,
+               dt: float) -> tuple[float, float, float]:
+    """The exact state after dt at constant jerk."""
+    return (position + dt * (velocity + dt * (0.5 * acceleration + dt * jerk / 6.0)),
+            velocity + dt * (acceleration + 0.5 * dt * jerk),
+            acceleration + dt * jerk)
+
+
+def _double_s_times(distance: float, v_max: float, a_max: float, j_max: float) -> tuple[float, float, float]:
+    """(jerk ramp, whole acceleration phase, cruise) durations of a rest-to-rest double S."""
+    if v_max * j_max >= a_max * a_max:        # v_max is reached with a constant-acceleration stretch
+        ramp, accelerate = a_max / j_max, a_max / j_max + v_max / a_max
+    else:                                     # v_max is reached before a_max
+        ramp = math.sqrt(v_max / j_max)
+        accelerate = 2.0 * ramp
+    cruise = distance / v_max - accelerate
+    if cruise >= 0.0:
+        return ramp, accelerate, cruise
+    # v_max is not reached: no cruise; distance = v_lim * accelerate with v_lim = a_max (accelerate - ramp).
+    ramp = a_max / j_max
+    accelerate = 0.5 * (ramp + math.sqrt(ramp * ramp + 4.0 * distance / a_max))
+    if accelerate >= 2.0 * ramp:
+        return ramp, accelerate, 0.0
+    ramp = (distance / (2.0 * j_max)) ** (1.0 / 3.0)   # not even a_max: two jerk ramps each way
+    return ramp, 2.0 * ramp, 0.0
+
+
+def _double_s_peak_velocity(ramp: float, accelerate: float, cruise: float, v_max: float, j_max: float,
+                            a_max: float) -> float:
+    if cruise > 0.0:
+        return v_max
+    return j_max * ramp * ramp if accelerate <= 2.0 * ramp else a_max * (accelerate - ramp)
+
+
 class PieceTrajectory:
     """A sequence of pieces, continuous in position, as a Trajectory (one piece is the common case)."""
 
@@ -197,6 +284,36 @@ def _piece(kind: str, params: Mapping[str, Any]) -> _Piece:
 
 
 TRAJECTORY_KINDS = ("cosine", "point_to_point", "sine", "hold", "segments")
+
+
+@dataclass(frozen=True, slots=True)
+class ApproachLimits:
+    """How a rig moves the piston to a trajectory's start: the double S's limits, then a settling hold."""
+
+    max_velocity_mps: float = 0.25
+    max_acceleration_mps2: float = 1.0
+    max_jerk_mps3: float = 10.0
+    settle_s: float = 0.2          # hold at the start before tracking: the approach's own lag dies out
+    tolerance_m: float = 1.0e-3    # closer than this, tracking starts without an approach
+
+    def __post_init__(self) -> None:
+        for name in ("max_velocity_mps", "max_acceleration_mps2", "max_jerk_mps3"):
+            _positive(name, getattr(self, name))
+        for name in ("settle_s", "tolerance_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+
+
+def approach(from_m: float, to_m: float, limits: ApproachLimits, viscous_per_mass: float) -> PieceTrajectory | None:
+    """The move from a measured position to a trajectory's start (None: already within the tolerance)."""
+    if abs(_finite("from_m", from_m) - _finite("to_m", to_m)) <= limits.tolerance_m:
+        return None
+    pieces: list[_Piece] = [JerkLimitedMove(from_m, to_m, limits.max_velocity_mps, limits.max_acceleration_mps2,
+                                            limits.max_jerk_mps3)]
+    if limits.settle_s > 0.0:
+        pieces.append(Hold(to_m, limits.settle_s))
+    return PieceTrajectory(pieces, viscous_per_mass)
 
 
 def build_trajectory(kind: str, **params: Any) -> PieceTrajectory:

@@ -14,13 +14,18 @@ NAN = math.nan
 
 
 class LoopState(IntEnum):
-    """Device-like states of the rig loop (see rig.loop)."""
+    """Device-like states of the rig loop (see rig.loop): CONFIGURE, ARM, [APPROACH,] RUN, STOP or FAULT.
+
+    APPROACH (the move from where the piston was to the trajectory's start) is numbered last so
+    that logs written before it existed read unchanged.
+    """
 
     CONFIGURE = 0
     ARM = 1
     RUN = 2
     STOP = 3
     FAULT = 4
+    APPROACH = 5
 
 
 @dataclass(slots=True)
@@ -28,7 +33,7 @@ class CycleRecord:
     """One control cycle. SI units; nan where a value does not exist in this mode."""
 
     cycle: int
-    t_s: float                      # loop time since start of run
+    t_s: float                      # trajectory time: 0 when tracking starts, < 0 while approaching
     # reference
     theta1_m: float = NAN
     theta2_mps: float = NAN

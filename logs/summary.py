@@ -37,6 +37,7 @@ SUMMARY_KEYS = (
     "slots_skipped",
     "frames_lost",
     "bus_load",
+    "approach",
     "trips",
 )
 
@@ -91,8 +92,9 @@ def summarize(
     """
     if "t_s" not in cycles:
         raise ValueError("summarize needs the per-cycle column 't_s'")
+    approach = _approach(cycles)
     if "state" in cycles:
-        # Only tracking cycles count: the closing record that carries the safe command is not one.
+        # Only tracking cycles count: neither the approach nor the closing record with the safe command.
         tracking = np.asarray(cycles["state"]) == int(LoopState.RUN)
         if not tracking.all():
             cycles = {name: np.asarray(column)[tracking] for name, column in cycles.items()}
@@ -136,7 +138,30 @@ def summarize(
         "slots_skipped": _slots_skipped(cycles),
         "frames_lost": int(np.sum(np.asarray(cycles["frames_missing"]))) if "frames_missing" in cycles else 0,
         "bus_load": _nan_stat(bus_loads, np.mean),
+        "approach": approach,
         "trips": trips,
+    }
+
+
+def _approach(cycles: Mapping[str, np.ndarray]) -> dict | None:
+    """The move to the trajectory's start before tracking (None: tracking started where the piston was)."""
+    if "state" not in cycles:
+        return None
+    moving = np.asarray(cycles["state"]) == int(LoopState.APPROACH)
+    if not moving.any():
+        return None
+    n = int(moving.sum())
+    t_s = np.asarray(cycles["t_s"], dtype=np.float64)[moving]
+    theta = _column(cycles, "theta1_m", moving.size)[moving]
+    position = _prefer_truth(_column(cycles, "true_position_m", moving.size)[moving],
+                             _column(cycles, "position_m", moving.size)[moving])
+    step = float(np.median(np.diff(t_s))) if n > 1 else 0.0
+    return {
+        "cycles": n,
+        "duration_s": float(t_s.max() - t_s.min()) + step,
+        "from_m": _finite_or_none(float(position[0])),
+        "to_m": _finite_or_none(float(theta[-1])),
+        "max_abs_error_m": _nan_stat(np.abs(position - theta), np.max),
     }
 
 
@@ -162,7 +187,7 @@ _DISPLAY = {
 def _format_value(key: str, value: object) -> tuple[str, str, str]:
     label, scale, unit = _DISPLAY.get(key, (key.replace("_", " "), 1.0, ""))
     if value is None:
-        return label, "n/a", ""
+        return label, "none" if key == "approach" else "n/a", ""
     if isinstance(value, bool) or isinstance(value, str):
         return label, str(value), unit
     if isinstance(value, int):
@@ -184,10 +209,30 @@ def _granted(value: object) -> str:
     return str(value)
 
 
+def _rows(key: str, value: object) -> list[tuple[str, str, str]]:
+    """One row per figure; a mapping that says what was asked and what was granted gets a row for each."""
+    if key == "approach" and isinstance(value, Mapping):
+        return [("approach", _describe_approach(value), "")]
+    if isinstance(value, Mapping) and "asked" in value and "granted" in value:
+        label = _DISPLAY.get(key, (key.replace("_", " "),))[0]
+        return [(f"{label} asked", str(value["asked"]), ""), (f"{label} granted", str(value["granted"]), "")]
+    return [_format_value(key, value)]
+
+
+def _describe_approach(approach: Mapping[str, object]) -> str:
+    def mm(key: str) -> str:
+        value = approach.get(key)
+        return f"{value:+.4f} m" if isinstance(value, float) else "?"
+
+    error = approach.get("max_abs_error_m")
+    error_text = f", max |error| {error * 1e3:.2f} mm" if isinstance(error, float) else ""
+    return f"from {mm('from_m')} to {mm('to_m')} in {approach.get('duration_s', 0.0):.2f} s{error_text}"
+
+
 def format_summary(summary: Mapping[str, object]) -> str:
     """A readable aligned table, known figures first in a fixed order, the rest after."""
     keys = [k for k in SUMMARY_KEYS if k in summary] + [k for k in summary if k not in SUMMARY_KEYS]
-    rows = [_format_value(k, summary[k]) for k in keys]
+    rows = [row for k in keys for row in _rows(k, summary[k])]
     width = max((len(r[0]) for r in rows), default=0)
     value_width = max((len(r[1]) for r in rows if len(r[1]) < 24), default=0)
     return "\n".join(f"{label:<{width}}  {value:>{value_width}} {unit}".rstrip() for label, value, unit in rows)

@@ -264,6 +264,11 @@ def _source_hash() -> str:
     return digest.hexdigest()[:10]
 
 
+def numba_loaded() -> bool:
+    """Whether compiled() has already paid numba's start-up in this process."""
+    return "advance_interval" in _compiled
+
+
 def compiled() -> Callable:
     """advance_interval compiled by numba (built and cached on first use)."""
     if "advance_interval" not in _compiled:

@@ -36,24 +36,60 @@ from plant_emulator.model import (
 DEFAULT_SUBSTEP_S = 2.5e-4  # 4 substeps per 1 ms: bench/plant_step.py, < 1 um error at ~2 us per ms
 _STOP_TOLERANCE_M = 1e-12
 
+KERNELS = ("auto", "numba", "python")
+# What loading numba's cached integrator costs here (~1 s: importing numba and its target registries)
+# buys as many plain-Python substeps (~8 us each, lists instead of arrays): bench/simulate.py.
+PYTHON_SUBSTEP_BUDGET = 100_000
+_python_substeps_chosen = 0
+
+
+def choose_kernel(kernel: str, expected_substeps: int) -> str:
+    """The integrator for a run of about expected_substeps RK4 substeps: "numba" or "python".
+
+    "auto" is rent-or-buy: plain Python (no start-up at all) until the substeps this process
+    has run, or is about to run, in plain Python would have paid for loading numba; numba once
+    it is loaded (a sweep keeps it) or the run is long. The emulator asks for numba itself: it
+    runs for as long as it is left running, and its answer latency needs the 2 us step.
+    """
+    global _python_substeps_chosen
+    if kernel not in KERNELS:
+        raise ValueError(f"plant kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+    if kernel != "auto":
+        return kernel
+    if integrator.numba_loaded() or _python_substeps_chosen + expected_substeps > PYTHON_SUBSTEP_BUDGET:
+        return "numba"
+    _python_substeps_chosen += expected_substeps
+    return "python"
+
 
 class Plant:
     """Eqs (1a)-(1d) with friction, end stops and valve dynamics, advanced in sample-and-hold intervals.
 
     substep_s: the largest RK4 substep; each advance(dt) takes ceil(dt / substep_s)
-    equal substeps. use_numba=False runs the same code as plain Python (slow; for
-    debugging and platforms without numba).
+    equal substeps. kernel "numba" runs the compiled integrator (~2 us per 1 ms, after
+    ~1 s of loading numba once per process), "python" the very same functions as plain
+    Python over lists (~30 us per 1 ms, no start-up): see choose_kernel.
+    use_numba=False is the older spelling of kernel="python".
     """
 
     def __init__(self, params: PlantParams, initial: PlantState,
-                 substep_s: float = DEFAULT_SUBSTEP_S, use_numba: bool = True) -> None:
+                 substep_s: float = DEFAULT_SUBSTEP_S, use_numba: bool = True, kernel: str | None = None) -> None:
         if not (math.isfinite(substep_s) and substep_s > 0.0):
             raise ValueError(f"substep_s must be finite and > 0, got {substep_s!r}")
+        kernel = kernel or ("numba" if use_numba else "python")
+        if kernel not in ("numba", "python"):
+            raise ValueError(f"Plant kernel must be numba or python (auto: choose_kernel), got {kernel!r}")
+        use_numba = kernel == "numba"
         self.params = params
+        self.kernel = kernel
         self.substep_s = float(substep_s)
         self._packed = pack_params(params)
         self._advance = integrator.compiled() if use_numba else integrator.advance_interval
         self._y = self._initial_vector(initial)
+        if not use_numba:
+            # Plain Python indexes lists of floats ~3x faster than numpy arrays (no scalar boxing).
+            self._packed = self._packed.tolist()
+            self._y = self._y.tolist()
         self._t_s = 0.0
         self._last_dt = -1.0
         self._last_substeps = 1

@@ -12,7 +12,7 @@ import gc
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Literal, Protocol
 
 
 class Clock(Protocol):
@@ -64,6 +64,73 @@ class WallClock:
         return now
 
 
+Role = Literal["loop", "emulator"]
+
+
+@dataclass(frozen=True)
+class RealtimeRequest:
+    """The real-time options one process asks for; None / False: not asked."""
+
+    priority: int | None = None        # SCHED_FIFO priority
+    cpu: int | None = None             # the one CPU to run on
+    cpu_rule: str = ""                 # how that CPU was chosen, for the report
+    lock_memory: bool = False
+    gc_mode: str = "enabled"
+
+    def describe(self) -> str:
+        asked = []
+        if self.priority is not None:
+            asked.append(f"SCHED_FIFO {self.priority}")
+        if self.cpu is not None:
+            asked.append(f"CPU {self.cpu}" + (f" ({self.cpu_rule})" if self.cpu_rule else ""))
+        if self.lock_memory:
+            asked.append("locked memory")
+        asked.append(f"gc {self.gc_mode}")
+        return ", ".join(asked)
+
+
+def auto_cpu(role: Role, allowed: set[int]) -> int | None:
+    """The CPU `auto` picks: with two CPUs or more the emulator takes the first, the loop the last.
+
+    Two processes started apart agree without talking to each other, and on a 2-CPU machine the
+    log writer (SCHED_OTHER, nice 10) and everything else fill both CPUs' idle time: a SCHED_FIFO
+    process preempts them the moment it wakes. One CPU: no pinning (both would share it anyway).
+    """
+    if len(allowed) < 2:
+        return None
+    return max(allowed) if role == "loop" else min(allowed)
+
+
+def realtime_request(settings: RealtimeSettings, role: Role, allowed: set[int] | None = None) -> RealtimeRequest:
+    """What `rig run` (role loop) or `rig emulate` (role emulator) asks for under loop.realtime."""
+    if not settings.enabled:
+        return RealtimeRequest(gc_mode="enabled")
+    allowed = set(os.sched_getaffinity(0)) if allowed is None else allowed
+    priority = settings.priority if role == "loop" else settings.emulator_priority
+    choice = settings.cpu if role == "loop" else settings.emulator_cpu
+    cpu, rule = None, ""
+    if choice == "auto":
+        cpu = auto_cpu(role, allowed)
+        rule = f"auto: {'last' if role == 'loop' else 'first'} of {len(allowed)}" if cpu is not None else ""
+    elif choice is not None:
+        cpu, rule = int(choice), "configured"
+    return RealtimeRequest(priority=priority if settings.sched_fifo else None, cpu=cpu, cpu_rule=rule,
+                           lock_memory=settings.lock_memory, gc_mode=settings.gc)
+
+
+class RealtimeSettings(Protocol):
+    """loop.realtime of the config (rig.config.Realtime)."""
+
+    enabled: bool
+    sched_fifo: bool
+    priority: int
+    emulator_priority: int
+    cpu: int | str | None
+    emulator_cpu: int | str | None
+    lock_memory: bool
+    gc: str
+
+
 @dataclass
 class RealtimeReport:
     """What the OS granted of the real-time options asked for (each: None = not asked)."""
@@ -72,56 +139,112 @@ class RealtimeReport:
     cpu_affinity: bool | None = None
     memory_locked: bool | None = None
     gc_mode: str = "enabled"
-    notes: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)     # one line per refused option
+    request: RealtimeRequest = field(default_factory=RealtimeRequest)
+    _previous_policy: tuple[int, int] | None = None
+    _previous_cpus: set[int] | None = None
+
+    def granted(self) -> str:
+        """What the process runs with, in the words of RealtimeRequest.describe."""
+        r = self.request
+        got = []
+        if self.sched_fifo:
+            got.append(f"SCHED_FIFO {r.priority}")
+        if self.cpu_affinity:
+            got.append(f"CPU {r.cpu}")
+        if self.memory_locked:
+            got.append("locked memory")
+        got.append(f"gc {self.gc_mode}")
+        refused = [name for name, ok in (("SCHED_FIFO", self.sched_fifo), ("CPU affinity", self.cpu_affinity),
+                                         ("locked memory", self.memory_locked)) if ok is False]
+        return ", ".join(got) + (f"; REFUSED: {', '.join(refused)}" if refused else "")
+
+    def summary(self) -> dict[str, object]:
+        """The run summary's view: asked and granted in words, and each option as a flag."""
+        return {"asked": self.request.describe(), "granted": self.granted(), "sched_fifo": self.sched_fifo,
+                "priority": self.request.priority, "cpu": self.request.cpu, "cpu_affinity": self.cpu_affinity,
+                "memory_locked": self.memory_locked, "gc": self.gc_mode}
 
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
 
 def apply_realtime(
-    sched_fifo: bool, priority: int, cpu: int | None, lock_memory: bool, gc_mode: str
+    sched_fifo: bool | RealtimeRequest, priority: int = 50, cpu: int | None = None, lock_memory: bool = False,
+    gc_mode: str = "enabled",
 ) -> RealtimeReport:
-    """Ask for each option; a refusal becomes a note (the loop runs anyway, with a warning)."""
-    report = RealtimeReport()
-    if sched_fifo:
+    """Ask for each option; a refusal becomes one note (the process runs on, with a warning).
+
+    Takes a RealtimeRequest (or the options one by one, as before). release_realtime undoes it all.
+    """
+    request = sched_fifo if isinstance(sched_fifo, RealtimeRequest) else RealtimeRequest(
+        priority=priority if sched_fifo else None, cpu=cpu, lock_memory=lock_memory, gc_mode=gc_mode)
+    report = RealtimeReport(request=request)
+    if request.priority is not None:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            report._previous_policy = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(request.priority))
             report.sched_fifo = True
         except (OSError, AttributeError) as exc:
             report.sched_fifo = False
-            report.notes.append(f"SCHED_FIFO refused: {exc}")
-    if cpu is not None:
+            report.notes.append(f"real time: SCHED_FIFO {request.priority} refused ({_why(exc)}); "
+                                f"running at normal priority")
+    if request.cpu is not None:
         try:
-            os.sched_setaffinity(0, {cpu})
+            report._previous_cpus = set(os.sched_getaffinity(0))
+            os.sched_setaffinity(0, {request.cpu})
             report.cpu_affinity = True
         except (OSError, AttributeError, ValueError) as exc:
             report.cpu_affinity = False
-            report.notes.append(f"CPU affinity {cpu} refused: {exc}")
-    if lock_memory:
+            report.notes.append(f"real time: CPU {request.cpu} refused ({_why(exc)}); running on any CPU")
+    if request.lock_memory:
         report.memory_locked = _mlockall()
         if not report.memory_locked:
-            report.notes.append(f"mlockall refused: {os.strerror(ctypes.get_errno())}")
-    if gc_mode == "disabled":
+            report.notes.append(f"real time: locking memory refused ({os.strerror(ctypes.get_errno())}); "
+                                f"page faults may delay cycles")
+    if request.gc_mode == "disabled":
         gc.collect()
         gc.disable()
-    elif gc_mode == "frozen":
+    elif request.gc_mode == "frozen":
         # Move everything alive now out of the collector's view: later collections stay short.
         gc.collect()
         gc.freeze()
-    report.gc_mode = gc_mode
+    report.gc_mode = request.gc_mode
     return report
 
 
 def release_realtime(report: RealtimeReport) -> None:
+    """Back to how the process ran before apply_realtime (a library caller's process goes on)."""
     if report.gc_mode == "disabled":
         gc.enable()
     elif report.gc_mode == "frozen":
         gc.unfreeze()
+    if report.memory_locked:
+        _libc_call("munlockall")
+    if report.cpu_affinity and report._previous_cpus:
+        _quietly(lambda: os.sched_setaffinity(0, report._previous_cpus))
+    if report.sched_fifo and report._previous_policy is not None:
+        policy, priority = report._previous_policy
+        _quietly(lambda: os.sched_setscheduler(0, policy, os.sched_param(priority)))
+
+
+def _why(exc: BaseException) -> str:
+    return exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+
+
+def _quietly(action) -> None:
+    try:
+        action()
+    except (OSError, AttributeError, ValueError):
+        pass
+
+
+def _libc_call(name: str, *args: int) -> bool:
+    library = ctypes.util.find_library("c")
+    if library is None:
+        return False
+    return getattr(ctypes.CDLL(library, use_errno=True), name)(*args) == 0
 
 
 def _mlockall() -> bool:
-    name = ctypes.util.find_library("c")
-    if name is None:
-        return False
-    libc = ctypes.CDLL(name, use_errno=True)
-    return libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0
+    return _libc_call("mlockall", _MCL_CURRENT | _MCL_FUTURE)

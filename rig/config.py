@@ -3,45 +3,144 @@
 Every key has its unit in its name (``mass_kg``, ``supply_pa``); values are
 plain numbers in SI units. Unknown keys, wrong types and impossible values stop
 with one line naming the key and why (`ConfigError`), before any bus is touched.
+
+How a key is checked, so a new key gets the same checks by being declared:
+- every float is finite (`_Section` sets allow_inf_nan=False); a key that may be
+  infinite says so with ``Field(allow_inf_nan=True)``;
+- booleans are booleans and numbers are never booleans (`_Section._kinds`,
+  from the field's annotation);
+- physical bounds sit on the field (``Field(gt=..., le=...)``); bounds between
+  keys sit in the section's model validator;
+- a safety limit also has an ordinary bound (``ordinary_le``/``ordinary_ge``
+  on the field, or a row of `CROSS_ORDINARY`): past it the limit would only
+  trip on a wrecked rig, so the key must be named in ``safety.widen`` (every
+  run logs that), and no value can take a limit past its hard bound.
+- numbers inside free-form sections (``emulator.plant``, trajectory segments)
+  are checked by their unit suffix: a key ending in ``_m``, ``_s``, ``_pa``...
+  must hold a finite number.
 """
 
 from __future__ import annotations
 
 import copy
 import difflib
+import math
 import re
+import types
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 
 class ConfigError(ValueError):
     """A config the user wrote is wrong; the message is one line naming the key."""
 
 
+# Largest config file read, and most values it may expand to (an alias bomb expands to billions).
+MAX_CONFIG_BYTES = 1 << 20
+MAX_CONFIG_VALUES = 100_000
+# CANopen carries heartbeat producer and consumer times as 16-bit milliseconds (CiA 301 0x1016/0x1017).
+CAN_TIME_MIN_S = 1.0e-3
+CAN_TIME_MAX_S = 65.535
+MAX_RUN_S = 24 * 3600.0
+MAX_RUN_CYCLES = 20_000_000
+ARM_TIMEOUT_S = 2.0           # how long the loop waits for fresh sensors when arming (rig.loop.LoopSettings)   # every cycle record is kept in memory until the run's summary
+
+# A key in a free-form section whose name ends in a unit holds a number.
+_UNIT_SUFFIX = re.compile(r"_(m|s|pa|kg|k|n|mps|mps2|nspm|hz|rad_s|m2|jpkgk)$")
+
+
+def _kind_error(value: Any, annotation: Any) -> str | None:
+    """Why `value` has the wrong kind for `annotation` (bool for a number, text for a flag...), else None."""
+    if value is None or annotation is Any:
+        return None
+    origin = get_origin(annotation)
+    if origin is Annotated:
+        return _kind_error(value, get_args(annotation)[0])
+    if origin in (Union, types.UnionType):
+        errors = [_kind_error(value, arg) for arg in get_args(annotation) if arg is not type(None)]
+        return None if any(error is None for error in errors) else errors[0]
+    if annotation is bool:
+        return None if isinstance(value, bool) else f"must be true or false (got {value!r})"
+    if isinstance(value, bool):
+        if annotation in (int, float):
+            return f"must be a number, not {str(value).lower()}"
+        if annotation is str:
+            return f"must be text, not {str(value).lower()}"
+        return None
+    if origin in (list, tuple) and isinstance(value, (list, tuple)):
+        args = get_args(annotation)
+        for index, item in enumerate(value):
+            if origin is list or (len(args) == 2 and args[1] is Ellipsis):
+                item_type = args[0] if args else Any
+            else:
+                item_type = args[index] if index < len(args) else Any
+            error = _kind_error(item, item_type)
+            if error:
+                return f"{index}.{error}" if re.match(r"[\w.]+: ", error) else f"item {index} {error}"
+        return None
+    if origin is dict and isinstance(value, dict):
+        return _free_form_error(value)
+    return None
+
+
+def _free_form_error(tree: Any, path: str = "") -> str | None:
+    """Numbers in a free-form mapping: unit-named keys hold finite numbers; no NaN or inf anywhere."""
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            where = f"{path}{key}"
+            if isinstance(key, str) and _UNIT_SUFFIX.search(key) and not isinstance(value, (dict, list)):
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    return f"{where}: must be a plain number in the unit its name says (got {value!r})"
+            error = _free_form_error(value, f"{where}.")
+            if error:
+                return error
+    elif isinstance(tree, list):
+        for index, item in enumerate(tree):
+            error = _free_form_error(item, f"{path}{index}.")
+            if error:
+                return error
+    elif isinstance(tree, float) and not math.isfinite(tree):
+        return f"{path.rstrip('.') or 'value'}: must be a finite number (got {tree!r})"
+    return None
+
+
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _kinds(cls, value: Any, info: ValidationInfo) -> Any:
+        field = cls.model_fields.get(info.field_name or "")
+        if field is not None:
+            error = _kind_error(value, field.annotation)
+            if error:
+                raise ValueError(error)
+        return value
 
 
 # --------------------------------------------------------------------------- plant
 
 
 class InitialState(_Section):
-    position_m: float = -0.5
-    velocity_mps: float = 0.0
-    pressure_a_pa: float = Field(4.5e5, gt=0)
-    pressure_b_pa: float = Field(4.2e5, gt=0)
+    position_m: float = Field(-0.5, ge=-10, le=10)
+    velocity_mps: float = Field(0.0, ge=-10, le=10)
+    pressure_a_pa: float = Field(4.5e5, gt=0, le=1e7)
+    pressure_b_pa: float = Field(4.2e5, gt=0, le=1e7)
 
 
-ForceProfile = list[tuple[float, float]]
+ForcePoint = tuple[Annotated[float, Field(ge=-10, le=10)], Annotated[float, Field(ge=0, le=1e5)]]
+ForceProfile = Annotated[list[ForcePoint], Field(min_length=1, max_length=10_000)]
 
 
 class Friction(_Section):
-    static_n: float = Field(0.0, ge=0)
-    coulomb_n: float = Field(0.0, ge=0)
-    viscous_nspm: float = Field(15.0, ge=0)
+    static_n: float = Field(0.0, ge=0, le=1e5)
+    coulomb_n: float = Field(0.0, ge=0, le=1e5)
+    viscous_nspm: float = Field(15.0, ge=0, le=1e6)
     # Optional (position_m, force_n) points; they replace the scalar along the stroke.
     static_profile: ForceProfile | None = None
     coulomb_profile: ForceProfile | None = None
@@ -53,35 +152,41 @@ class Friction(_Section):
             if profile is None:
                 continue
             xs = [x for x, _ in profile]
-            if len(xs) < 1 or xs != sorted(xs) or len(set(xs)) != len(xs):
+            if xs != sorted(xs) or len(set(xs)) != len(xs):
                 raise ValueError(f"{name}: positions must be strictly increasing")
-            if any(force < 0 for _, force in profile):
-                raise ValueError(f"{name}: forces must be >= 0")
         return self
 
 
 class Valve(_Section):
     layout: Literal["five_port", "two_three_port"] = "five_port"
-    max_spool_m: float = Field(1.0e-3, gt=0)
-    port_width_m: float = Field(8.0e-3, gt=0)
-    port_width_b_m: float | None = Field(None, gt=0)   # two-valve rigs: valve B if it differs
-    time_constant_s: float = Field(0.0, ge=0)
-    null_offset_m: float = 0.0
-    dead_band_m: float = Field(0.0, ge=0)
+    max_spool_m: float = Field(1.0e-3, gt=0, le=0.05)
+    port_width_m: float = Field(8.0e-3, gt=0, le=0.5)
+    port_width_b_m: float | None = Field(None, gt=0, le=0.5)   # two-valve rigs: valve B if it differs
+    time_constant_s: float = Field(0.0, ge=0, le=1.0)
+    null_offset_m: float = Field(0.0, ge=-0.05, le=0.05)
+    dead_band_m: float = Field(0.0, ge=0, le=0.05)
+
+    @model_validator(mode="after")
+    def _within_the_spool(self) -> Valve:
+        if abs(self.null_offset_m) >= self.max_spool_m:
+            raise ValueError("null_offset_m: must be smaller than max_spool_m in magnitude")
+        if self.dead_band_m >= self.max_spool_m:
+            raise ValueError("dead_band_m: must be smaller than max_spool_m")
+        return self
 
 
 class Plant(_Section):
-    mass_kg: float = Field(10.0, gt=0)
-    bore_m: float = Field(0.032, gt=0)
-    rod_m: float = Field(0.0, ge=0)            # 0: rodless (A_a = A_b)
-    stroke_m: float = Field(1.0, gt=0)
-    dead_length_m: float = Field(0.10, gt=0)
-    supply_pa: float = Field(6.0e5, gt=0)
-    exhaust_pa: float = Field(1.0e5, gt=0)
-    temperature_k: float = Field(293.0, gt=0)
+    mass_kg: float = Field(10.0, ge=0.01, le=1e4)     # 10 g: the lightest piston and rod
+    bore_m: float = Field(0.032, gt=0, le=1.0)
+    rod_m: float = Field(0.0, ge=0, le=1.0)            # 0: rodless (A_a = A_b)
+    stroke_m: float = Field(1.0, gt=0, le=20.0)
+    dead_length_m: float = Field(0.10, gt=0, le=10.0)
+    supply_pa: float = Field(6.0e5, gt=0, le=5e6)      # 50 bar: past any pneumatic valve's rating
+    exhaust_pa: float = Field(1.0e5, ge=1e4, le=5e6)   # absolute; 0.1 bar is already a good vacuum
+    temperature_k: float = Field(293.0, ge=150, le=600)
     discharge_coefficient: float = Field(0.8, gt=0, le=1)
-    heat_ratio: float = Field(1.4, gt=1)
-    gas_constant_jpkgk: float = Field(287.0, gt=0)
+    heat_ratio: float = Field(1.4, gt=1, le=1.7)       # 1.67 for a monatomic gas is the physical ceiling
+    gas_constant_jpkgk: float = Field(287.0, gt=0, le=5000)
     friction: Friction = Friction()
     valve: Valve = Valve()
     initial: InitialState = InitialState()
@@ -94,6 +199,10 @@ class Plant(_Section):
             raise ValueError("rod_m: must be smaller than bore_m")
         if abs(self.initial.position_m) > self.stroke_m / 2:
             raise ValueError(f"initial.position_m: must lie within +-stroke_m/2 = +-{self.stroke_m / 2:g} m")
+        for name in ("static_profile", "coulomb_profile"):
+            profile = getattr(self.friction, name) or []
+            if any(abs(x) > self.stroke_m / 2 for x, _ in profile):
+                raise ValueError(f"friction.{name}: positions must lie within +-stroke_m/2 = +-{self.stroke_m / 2:g} m")
         return self
 
 
@@ -101,23 +210,23 @@ class Plant(_Section):
 
 
 class Sensors(_Section):
-    encoder_resolution_m: float = Field(1.0e-6, gt=0)
-    encoder_zero_counts: int = 0
-    pressure_offset_pa: float = 0.0
-    pressure_noise_pa: float = Field(0.0, ge=0)
-    seed: int = 0
+    encoder_resolution_m: float = Field(1.0e-6, ge=1e-9, le=1e-2)
+    encoder_zero_counts: int = Field(0, ge=-(2**31), le=2**31 - 1)
+    pressure_offset_pa: float = Field(0.0, ge=-1e6, le=1e6)
+    pressure_noise_pa: float = Field(0.0, ge=0, le=1e6)
+    seed: int = Field(0, ge=0, le=2**32 - 1)
 
 
 class Faults(_Section):
     """Fault injection for the emulator (times from the emulator's start; null = never)."""
 
     drop_rate: float = Field(0.0, ge=0, le=1)
-    latency_s: float = Field(0.0, ge=0)
-    stuck_encoder_after_s: float | None = Field(None, ge=0)
-    noisy_pressure_pa: float = Field(0.0, ge=0)
-    stuck_valve_after_s: float | None = Field(None, ge=0)
-    heartbeat_silence_after_s: float | None = Field(None, ge=0)
-    seed: int = 0                                  # the drop and extra-noise draws (reproducible runs)
+    latency_s: float = Field(0.0, ge=0, le=1.0)
+    stuck_encoder_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
+    noisy_pressure_pa: float = Field(0.0, ge=0, le=1e6)
+    stuck_valve_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
+    heartbeat_silence_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
+    seed: int = Field(0, ge=0, le=2**32 - 1)       # the drop and extra-noise draws (reproducible runs)
 
 
 class Emulator(_Section):
@@ -125,14 +234,16 @@ class Emulator(_Section):
     plant: dict[str, Any] = Field(default_factory=dict)
     sensors: Sensors = Sensors()
     faults: Faults = Faults()
-    substep_s: float = Field(2.5e-4, gt=0)
-    heartbeat_timeout_s: float = Field(0.3, gt=0)   # the valve's consumer timeout for the rig's heartbeat
+    substep_s: float = Field(2.5e-4, ge=1e-7, le=0.1)
+    # The valve's consumer timeout for the rig's heartbeat (a safety of the valve itself).
+    heartbeat_timeout_s: float = Field(0.3, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S)
     # CANopen devices boot into pre-operational and wait for NMT start; true = self-starting devices.
     start_operational: bool = False
-    idle_step_s: float = Field(1.0e-3, gt=0)        # real time: advance the model at least this often
+    idle_step_s: float = Field(1.0e-3, ge=1e-5, le=0.1)   # real time: advance the model at least this often
     # Test hooks for `rig bus scan`: roles the emulator does not impersonate, and 0x1000 values it reports instead.
     absent: list[Literal["encoder", "pressures", "valve_a", "valve_b"]] = Field(default_factory=list)
-    device_types: dict[Literal["encoder", "pressures", "valve_a", "valve_b"], int] = Field(default_factory=dict)
+    device_types: dict[Literal["encoder", "pressures", "valve_a", "valve_b"], Annotated[int, Field(ge=0, le=2**32 - 1)]] = (
+        Field(default_factory=dict))
 
 
 # ---------------------------------------------------------------- controller
@@ -141,20 +252,23 @@ class Emulator(_Section):
 class Pid(_Section):
     """PID/PVA baseline gains in spool metres per unit (defaults tuned on the paper's cosine)."""
 
-    kp: float = Field(0.006, ge=0)         # m of spool per m of error
-    ki: float = Field(0.005, ge=0)
-    kd: float = Field(1.0e-3, ge=0)
-    kv: float = Field(4.5e-4, ge=0)        # velocity feed-forward
-    ka: float = Field(0.0, ge=0)           # acceleration feed-forward
-    integral_limit_m: float = Field(3.0e-4, ge=0)
+    kp: float = Field(0.006, ge=0, le=1e3)         # m of spool per m of error
+    ki: float = Field(0.005, ge=0, le=1e3)
+    kd: float = Field(1.0e-3, ge=0, le=1e3)
+    kv: float = Field(4.5e-4, ge=0, le=1e3)        # velocity feed-forward
+    ka: float = Field(0.0, ge=0, le=1e3)           # acceleration feed-forward
+    integral_limit_m: float = Field(3.0e-4, ge=0, le=0.05)
 
 
 class Estimator(_Section):
     """Velocity and acceleration from encoder position (used whenever sensors are real or modelled)."""
 
     kind: Literal["observer", "polyfit"] = "observer"
-    bandwidth_rad_s: float = Field(150.0, gt=0)
-    window: int = Field(31, ge=4)
+    bandwidth_rad_s: float = Field(150.0, gt=0, le=1e5)
+    window: int = Field(31, ge=4, le=10_001)
+
+
+Pole = Annotated[float, Field(ge=-1e4, le=1e4)]
 
 
 class Observer(_Section):
@@ -167,16 +281,16 @@ class Observer(_Section):
 
 
 class Controller(_Section):
-    name: str = "eq16"
+    name: str = Field("eq16", min_length=1, max_length=100)
     friction_compensation: Literal[False, "paper", "observer"] = False   # true = paper (Section 6)
     observer: Observer = Observer()
-    poles: list[float] = Field(default_factory=lambda: [-15.0, -15.0, -15.0], min_length=3, max_length=3)
-    kappa: float = Field(100.0, ge=0)
-    x1max_m: float = Field(0.5, gt=0)
+    poles: list[Pole] = Field(default_factory=lambda: [-15.0, -15.0, -15.0], min_length=3, max_length=3)
+    kappa: float = Field(100.0, ge=0, le=1e6)
+    x1max_m: float = Field(0.5, gt=0, le=20)
     mu: float = Field(0.75, gt=0, lt=1.5)
     eta: float = Field(0.70, gt=0, lt=1.5)
-    q: float = Field(10.0, gt=0)
-    pb_set_pa: float = Field(3.5e5, ge=0)      # two-valve laws: chamber B pressure to hold (0 = the paper's V2 = 0)
+    q: float = Field(10.0, gt=0, le=1e6)
+    pb_set_pa: float = Field(3.5e5, ge=0, le=5e6)  # two-valve laws: chamber B pressure to hold (0 = the paper's V2 = 0)
     pid: Pid = Pid()
 
     @field_validator("friction_compensation", mode="before")
@@ -191,35 +305,63 @@ class Controller(_Section):
         return self
 
 
+class Approach(_Section):
+    """Before tracking: the move from where the piston is to the trajectory's start (a jerk-limited double S)."""
+
+    enabled: bool = True     # false: refuse to start away from the trajectory's start (as `rig run --no-approach`)
+    max_velocity_mps: float = Field(0.25, gt=0, le=10)
+    max_acceleration_mps2: float = Field(1.0, gt=0, le=1000)
+    max_jerk_mps3: float = Field(10.0, gt=0, le=1e5)
+    settle_s: float = Field(0.2, ge=0, le=60)      # hold at the start before tracking: the approach's lag dies out
+    tolerance_m: float = Field(1.0e-3, ge=0, le=0.1)   # closer than this to the start: no approach
+
+
 class Trajectory(_Section):
     kind: Literal["cosine", "point_to_point", "sine", "segments"] = "cosine"
-    duration_s: float = Field(2.0, gt=0)
-    amplitude_m: float = Field(0.5, ge=0)
-    period_s: float = Field(4.0, gt=0)
-    offset_m: float = 0.0
-    start_m: float = 0.0
-    end_m: float = 0.0
-    segments: list[dict[str, Any]] = Field(default_factory=list)
-    hold_s: float = Field(0.0, ge=0)       # run on after the trajectory ends, holding its end
+    duration_s: float = Field(2.0, gt=0, le=MAX_RUN_S)
+    amplitude_m: float = Field(0.5, ge=0, le=10)
+    period_s: float = Field(4.0, ge=1e-3, le=MAX_RUN_S)
+    offset_m: float = Field(0.0, ge=-10, le=10)
+    start_m: float = Field(0.0, ge=-10, le=10)
+    end_m: float = Field(0.0, ge=-10, le=10)
+    segments: list[dict[str, Any]] = Field(default_factory=list, max_length=10_000)
+    hold_s: float = Field(0.0, ge=0, le=MAX_RUN_S)       # run on after the trajectory ends, holding its end
+    approach: Approach = Approach()
 
 
 # -------------------------------------------------------------- loop, safety, bus
 
 
 class Realtime(_Section):
-    sched_fifo: bool = False
-    priority: int = Field(50, ge=1, le=99)
-    cpu: int | None = Field(None, ge=0)
-    lock_memory: bool = False
+    """Real time by default (as ros2_control): each option refused is one warning, and the run goes on."""
+
+    enabled: bool = True                   # false: ask for none of the options below (gc stays enabled)
+    sched_fifo: bool = True
+    priority: int = Field(50, ge=1, le=99)            # rig run's loop
+    emulator_priority: int = Field(40, ge=1, le=99)   # rig emulate: below the loop, which comes first
+    # One CPU each; auto: with 2+ CPUs the loop takes the last, the emulator the first; null: not pinned.
+    cpu: int | Literal["auto"] | None = Field("auto", union_mode="left_to_right")
+    emulator_cpu: int | Literal["auto"] | None = Field("auto", union_mode="left_to_right")
+    lock_memory: bool = True
     gc: Literal["enabled", "frozen", "disabled"] = "frozen"
-    spin_s: float = Field(2.0e-4, ge=0)    # sleep to this long before the deadline, then spin
+    spin_s: float = Field(2.0e-4, ge=0, le=0.05)    # sleep to this long before the deadline, then spin
+
+    @model_validator(mode="after")
+    def _cpus_exist(self) -> Realtime:
+        for name in ("cpu", "emulator_cpu"):
+            value = getattr(self, name)
+            if isinstance(value, int) and not 0 <= value <= 4095:
+                raise ValueError(f"{name}: a CPU number is 0 to 4095, got {value}")
+        return self
 
 
 class Loop(_Section):
-    period_s: float = Field(1.0e-3, gt=0)
-    sensor_wait_s: float = Field(7.0e-4, ge=0)   # wait at most this long for a cycle's sensor frames
-    overrun_trip_after: int = Field(0, ge=0)     # consecutive overruns that trip; 0 = count only
-    arm_fresh_cycles: int = Field(1, ge=1)       # cycles with every sensor fresh before the valve is commanded
+    # 10 kHz to 10 Hz: below 100 us a cycle cannot hear its sensors on a CAN bus; above 0.1 s no
+    # pneumatic axis is under control.
+    period_s: float = Field(1.0e-3, ge=1e-4, le=0.1)
+    sensor_wait_s: float = Field(7.0e-4, ge=0, le=0.1)   # wait at most this long for a cycle's sensor frames
+    overrun_trip_after: int = Field(0, ge=0, le=1_000_000)   # consecutive overruns that trip; 0 = count only
+    arm_fresh_cycles: int = Field(1, ge=1, le=100_000)   # cycles with every sensor fresh before the valve is commanded
     lockstep: bool = False
     realtime: Realtime = Realtime()
 
@@ -232,16 +374,34 @@ class Loop(_Section):
         if self.realtime.spin_s > self.period_s / 2:
             raise ValueError(f"realtime.spin_s: {self.realtime.spin_s * 1e6:g} us is more than half of period_s "
                              f"({period_us:g} us); spinning most of a period under SCHED_FIFO meets the kernel's RT throttle")
+        arm_s = self.arm_fresh_cycles * self.period_s
+        if arm_s > ARM_TIMEOUT_S / 2:
+            raise ValueError(f"arm_fresh_cycles: {self.arm_fresh_cycles} cycles of period_s take {arm_s:g} s, more "
+                             f"than half of the {ARM_TIMEOUT_S:g} s the loop waits for fresh sensors when arming")
         return self
 
 
+def safety_limit(default: Any, *, ordinary_le: float | None = None, ordinary_ge: float | None = None,
+                 **bounds: Any) -> Any:
+    """A safety key: hard bounds (a value past them is refused) and an ordinary bound (past it: safety.widen)."""
+    extra = {k: v for k, v in (("ordinary_le", ordinary_le), ("ordinary_ge", ordinary_ge)) if v is not None}
+    return Field(default, json_schema_extra=extra or None, **bounds)
+
+
+PressureBound = Annotated[float, Field(ge=0, le=1e7)]
+
+
 class Safety(_Section):
-    soft_limits_m: tuple[float, float] = (-0.5, 0.5)
-    braking_mps2: float = Field(50.0, gt=0)      # assumed deceleration for the braking margin
-    following_error_m: float = Field(0.05, gt=0)
-    stale_cycles: int = Field(10, ge=1)
-    pressure_range_pa: tuple[float, float] = (0.3e5, 8.0e5)
-    heartbeat_timeout_s: float = Field(0.3, gt=0)
+    soft_limits_m: tuple[Annotated[float, Field(ge=-10, le=10)], Annotated[float, Field(ge=-10, le=10)]] = (-0.5, 0.5)
+    # Assumed deceleration for the braking margin: a larger one shrinks the margin toward none.
+    braking_mps2: float = safety_limit(50.0, gt=0, le=1e4, ordinary_le=2000.0)
+    following_error_m: float = safety_limit(0.05, gt=0, le=20)   # also below the soft-limit span (RigConfig)
+    stale_cycles: int = safety_limit(10, ge=1, le=100_000)        # also at most 0.2 s of cycles (CROSS_ORDINARY)
+    pressure_range_pa: tuple[PressureBound, PressureBound] = (0.3e5, 8.0e5)
+    # The rig's consumer time for every device's heartbeat.
+    heartbeat_timeout_s: float = safety_limit(0.3, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S, ordinary_le=1.0)
+    # Safety keys allowed past their ordinary bound (never past the hard one); each run logs them.
+    widen: list[str] = Field(default_factory=list, max_length=20)
 
     @model_validator(mode="after")
     def _ordered(self) -> Safety:
@@ -249,7 +409,53 @@ class Safety(_Section):
             raise ValueError("soft_limits_m: must be [lower, upper] with lower < upper")
         if self.pressure_range_pa[0] >= self.pressure_range_pa[1]:
             raise ValueError("pressure_range_pa: must be [low, high] with low < high")
+        widenable = _widenable_keys()
+        for name in self.widen:
+            if name not in widenable:
+                hint = difflib.get_close_matches(name, sorted(widenable), n=1)
+                raise ValueError(f"widen: {name!r} is not a safety key with an ordinary bound; "
+                                 + (f"did you mean {hint[0]!r}?" if hint else f"one of {', '.join(sorted(widenable))}"))
+        for name, field in type(self).model_fields.items():
+            extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
+            value = getattr(self, name)
+            beyond = (("ordinary_le" in extra and value > extra["ordinary_le"])
+                      or ("ordinary_ge" in extra and value < extra["ordinary_ge"]))
+            if beyond and name not in self.widen:
+                bound = extra.get("ordinary_le", extra.get("ordinary_ge"))
+                side = "above" if "ordinary_le" in extra and value > extra["ordinary_le"] else "below"
+                raise ValueError(f"{name}: {value:g} is {side} its ordinary bound {bound:g}, where the limit would "
+                                 f"hardly ever trip; to allow it, name it: safety.widen=[{name}]")
         return self
+
+
+@dataclass(frozen=True, slots=True)
+class CrossOrdinary:
+    """An ordinary bound of a safety key that depends on other sections."""
+
+    key: str                                     # under safety.
+    within: Callable[[RigConfig], bool]
+    says: Callable[[RigConfig], str]             # what the bound is, for the message
+
+
+CROSS_ORDINARY: tuple[CrossOrdinary, ...] = (
+    CrossOrdinary("following_error_m", lambda c: c.safety.following_error_m <= 0.5 * _span(c.safety.soft_limits_m),
+                  lambda c: f"at most half the soft-limit span ({0.5 * _span(c.safety.soft_limits_m):g} m)"),
+    CrossOrdinary("stale_cycles", lambda c: c.safety.stale_cycles * c.loop.period_s <= 0.2,
+                  lambda c: f"at most 0.2 s of loop.period_s ({int(0.2 / c.loop.period_s)} cycles)"),
+    CrossOrdinary("pressure_range_pa", lambda c: c.safety.pressure_range_pa[0] > 0
+                  and c.safety.pressure_range_pa[1] <= 3 * c.plant.supply_pa,
+                  lambda c: f"low above 0 Pa and high at most 3 x plant.supply_pa ({3 * c.plant.supply_pa:g} Pa)"),
+)
+
+
+def _span(limits: tuple[float, float]) -> float:
+    return limits[1] - limits[0]
+
+
+def _widenable_keys() -> set[str]:
+    fields = Safety.model_fields
+    marked = {n for n, f in fields.items() if isinstance(f.json_schema_extra, dict) and f.json_schema_extra}
+    return marked | {row.key for row in CROSS_ORDINARY}
 
 
 class Nodes(_Section):
@@ -259,16 +465,36 @@ class Nodes(_Section):
     valve_a: int = Field(0x30, ge=1, le=127)
     valve_b: int = Field(0x31, ge=1, le=127)
 
+    @model_validator(mode="after")
+    def _unique(self) -> Nodes:
+        seen: dict[int, str] = {}
+        for name in type(self).model_fields:
+            node = getattr(self, name)
+            if isinstance(node, int) and node in seen:
+                raise ValueError(f"{name}: node id {node} is already {seen[node]}'s; every node id on the bus must differ")
+            seen[node] = name
+        return self
 
-class Can(BaseModel):
+
+class Can(_Section):
     """python-can's own arguments; any other key is passed to can.Bus unchanged."""
 
-    model_config = ConfigDict(extra="allow", frozen=True)
-    interface: str | None = None
+    model_config = ConfigDict(extra="allow")
+    interface: str | None = Field(None, min_length=1, max_length=100)
     channel: str | int | None = None
-    bitrate: int | None = Field(1_000_000, gt=0)
+    bitrate: int | None = Field(1_000_000, ge=5_000, le=1_000_000)   # CAN's nominal bit rate tops out at 1 Mbit/s
     nodes: Nodes = Nodes()
-    heartbeat_period_s: float = Field(0.1, gt=0)
+    # The rig's heartbeat and the devices' (emulator): CANopen's 16-bit milliseconds.
+    heartbeat_period_s: float = Field(0.1, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S)
+
+    @model_validator(mode="after")
+    def _extra_values(self) -> Can:
+        error = _free_form_error(self.model_extra or {})
+        if error:
+            raise ValueError(error)
+        if isinstance(self.channel, str) and (not self.channel.strip() or "\0" in self.channel):
+            raise ValueError(f"channel: {self.channel!r} names no channel")
+        return self
 
     def bus_kwargs(self) -> dict[str, Any]:
         kwargs = {k: v for k, v in self.model_dump().items() if k not in ("nodes", "heartbeat_period_s")}
@@ -279,7 +505,7 @@ class Device(_Section):
     """Which driver a device gets: its CiA profile (EDS, SDO bring-up) or `dbc` (cyclic frames only, no SDO)."""
 
     driver: Literal["cia406", "cia404", "cia408", "dbc"]
-    eds: str | None = None                 # None: the driver's EDS in drivers/
+    eds: str | None = Field(None, min_length=1, max_length=4096)   # None: the driver's EDS in drivers/
 
 
 class Devices(_Section):
@@ -288,9 +514,10 @@ class Devices(_Section):
     valve_a: Device = Device(driver="cia408")
     valve_b: Device = Device(driver="cia408")
     allow_without_sdo: bool = False        # true: `dbc` devices (no SDO) are allowed, with a warning
-    rpdo_deadline_s: float = Field(0.01, gt=0, le=65.535)          # valves' RPDO event timer 0x1400:05 (ms on the bus)
-    consumer_heartbeat_s: float = Field(0.3, gt=0, le=65.535)      # valves' consumer time for the rig, 0x1016
-    sdo_timeout_s: float = Field(0.3, gt=0)
+    # valves' RPDO event timer 0x1400:05 and consumer time for the rig 0x1016: ms on the bus
+    rpdo_deadline_s: float = Field(0.01, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S)
+    consumer_heartbeat_s: float = Field(0.3, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S)
+    sdo_timeout_s: float = Field(0.3, gt=0, le=10.0)
 
     @model_validator(mode="after")
     def _drivers_fit_roles(self) -> Devices:
@@ -303,19 +530,34 @@ class Devices(_Section):
 
 
 class Calibration(_Section):
-    encoder_zero_counts: int = 0
-    valve_null_offset_m: float = 0.0
+    encoder_zero_counts: int = Field(0, ge=-(2**31), le=2**31 - 1)
+    valve_null_offset_m: float = Field(0.0, ge=-0.05, le=0.05)
+
+
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,199}")
 
 
 class Logging(_Section):
     enabled: bool = True
-    directory: str = "runs"
+    directory: str = Field("runs", min_length=1, max_length=4096)
     name: str | None = None                # file stem; default: date-time and controller
+
+    @model_validator(mode="after")
+    def _plain(self) -> Logging:
+        if "\0" in self.directory:
+            raise ValueError("directory: must not contain a NUL byte")
+        if self.name is not None and (not _PLAIN_NAME.fullmatch(self.name) or ".." in self.name):
+            raise ValueError(f"name: {self.name!r} must be a plain file name (letters, digits, . _ + -; no path, "
+                             "no '..'); put the folder in logging.directory")
+        return self
 
 
 class Simulate(_Section):
     sensors: Literal["ideal", "modelled"] = "ideal"
-    substep_s: float = Field(2.5e-4, gt=0)
+    substep_s: float = Field(2.5e-4, ge=1e-7, le=0.1)
+    # The plant's integrator: numba (fast steps, ~1 s to load once per process), plain python
+    # (no start-up), or auto: python for short runs, numba once it pays (plant_emulator.plant.choose_kernel).
+    plant_kernel: Literal["auto", "numba", "python"] = "auto"
 
 
 class RigConfig(_Section):
@@ -340,12 +582,60 @@ class RigConfig(_Section):
             raise ValueError(
                 f"safety.soft_limits_m: [{lo:g}, {hi:g}] lies outside the cylinder (+-{half:g} m = plant.stroke_m/2)"
             )
+        if self.safety.following_error_m >= hi - lo:
+            raise ValueError(f"safety.following_error_m: {self.safety.following_error_m:g} m is not below the "
+                             f"soft-limit span ({hi - lo:g} m), so it could never trip")
+        for row in CROSS_ORDINARY:
+            if not row.within(self) and row.key not in self.safety.widen:
+                raise ValueError(f"safety.{row.key}: {getattr(self.safety, row.key)} is beyond its ordinary bound "
+                                 f"({row.says(self)}); to allow it, name it: safety.widen=[{row.key}]")
+        return self
+
+    @model_validator(mode="after")
+    def _times_fit(self) -> RigConfig:
+        period = self.loop.period_s
+        for key, substep in (("simulate.substep_s", self.simulate.substep_s), ("emulator.substep_s", self.emulator.substep_s)):
+            if substep > period or period / substep > 10_000:
+                raise ValueError(f"{key}: {substep:g} s must lie between loop.period_s / 10000 and loop.period_s "
+                                 f"({period:g} s)")
+        beat = self.can.heartbeat_period_s
+        for key, timeout in (("safety.heartbeat_timeout_s", self.safety.heartbeat_timeout_s),
+                             ("emulator.heartbeat_timeout_s", self.emulator.heartbeat_timeout_s),
+                             ("devices.consumer_heartbeat_s", self.devices.consumer_heartbeat_s)):
+            if timeout <= beat:
+                raise ValueError(f"{key}: {timeout:g} s must exceed can.heartbeat_period_s ({beat:g} s), "
+                                 "or every heartbeat arrives late")
+        if beat < period:
+            raise ValueError(f"can.heartbeat_period_s: {beat:g} s is shorter than loop.period_s ({period:g} s); "
+                             "the rig sends its heartbeat from the loop")
+        run_s = self.trajectory.duration_s + self.trajectory.hold_s
+        if run_s / period > MAX_RUN_CYCLES:
+            raise ValueError(f"trajectory.duration_s: {run_s:g} s (with hold_s) at loop.period_s {period:g} s is "
+                             f"{run_s / period:.3g} cycles, more than the {MAX_RUN_CYCLES:.0e} a run may hold in memory")
         return self
 
     def true_plant(self) -> Plant:
         """The plant the emulator or simulation integrates: plant.* with emulator.plant.* on top."""
         merged = _deep_merge(self.plant.model_dump(), self.emulator.plant)
         return _validate(Plant, merged, prefix="emulator.plant")
+
+    def widened_limits(self) -> list[str]:
+        """One line per safety key allowed past its ordinary bound (logged at the start of every run)."""
+        return [f"safety.{name} = {getattr(self.safety, name)} is allowed past its ordinary bound by safety.widen"
+                for name in self.safety.widen]
+
+
+def check_duration(duration_s: Any, key: str = "--duration") -> float | None:
+    """A run length from the command line: None, or a finite number of seconds in (0, MAX_RUN_S]."""
+    if duration_s is None:
+        return None
+    try:
+        value = float(duration_s)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{key}: must be a number of seconds (got {duration_s!r})") from None
+    if not math.isfinite(value) or not 0 < value <= MAX_RUN_S:
+        raise ConfigError(f"{key}: must be a finite number of seconds > 0 and <= {MAX_RUN_S:g} (got {duration_s})")
+    return value
 
 
 # ------------------------------------------------------------------ loading
@@ -368,34 +658,103 @@ def config_to_yaml(config: RigConfig) -> str:
     return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False)
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
+class _StrictLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last silently)."""
+
+
+def _no_duplicates(loader: _StrictLoader, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            first = seen.get(key)
+        except TypeError:
+            raise yaml.constructor.ConstructorError(None, None, f"unhashable key {key!r}", key_node.start_mark) from None
+        if first is not None:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r} (first at line {first + 1})", key_node.start_mark)
+        seen[key] = key_node.start_mark.line
+    return loader.construct_mapping(node, deep=deep)
+
+
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _no_duplicates)
+# YAML 1.2 floats: PyYAML (YAML 1.1) reads 1e-3 as the text '1e-3' because it lacks a dot.
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789"))
+
+
+def _read_bounded(path: Path) -> bytes:
     try:
-        text = path.read_text()
+        if path.is_dir():
+            raise ConfigError(f"{path}: is a directory, not a config file")
+        with open(path, "rb") as stream:
+            data = stream.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from None
+        raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: config larger than {MAX_CONFIG_BYTES >> 10} KiB; not a rig config")
+    return data
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    data = _read_bounded(path)
     try:
-        data = yaml.safe_load(text)
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {data[exc.start]:#04x} at offset {exc.start}); "
+                          "not a YAML config") from None
+    tree = _parse_yaml(text, str(path))
+    if tree is None:
+        raise ConfigError(f"{path}: the config is empty (no sections); write the sections to change, "
+                          "e.g. copy configs/paper.yaml")
+    if not isinstance(tree, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of sections (got {type(tree).__name__})")
+    return tree
+
+
+def _parse_yaml(text: str, where: str) -> Any:
+    try:
+        tree = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark else ""
-        raise ConfigError(f"{path}:{where} is not valid YAML ({getattr(exc, 'problem', exc)})") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: the top level must be a mapping of sections")
-    return data
+        line = f" line {mark.line + 1}:" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{where}:{line} not valid YAML ({problem})") from None
+    except RecursionError:
+        raise ConfigError(f"{where}: nested too deeply to be a rig config") from None
+    _count_values(tree, where)
+    return tree
+
+
+def _count_values(tree: Any, where: str) -> None:
+    """Refuse a tree that expands past MAX_CONFIG_VALUES (aliases repeat nodes without copying them)."""
+    count = 0
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        count += 1
+        if count > MAX_CONFIG_VALUES:
+            raise ConfigError(f"{where}: expands to more than {MAX_CONFIG_VALUES} values (YAML aliases?); "
+                              "not a rig config")
+        if isinstance(node, dict):
+            stack.extend(node.values())
+        elif isinstance(node, list):
+            stack.extend(node)
 
 
 def _apply_override(raw: dict[str, Any], item: str) -> None:
     key, sep, text = item.partition("=")
-    if not sep or not key.strip():
+    key = key.strip()
+    if not sep or not key:
         raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. controller.name=eq19")
+    parts = key.split(".")
+    if not all(re.fullmatch(r"\w+", part) for part in parts):
+        raise ConfigError(f"--set {key}: a key is dot-separated names, e.g. plant.mass_kg")
     try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
+        value = _parse_yaml(text, f"--set {key}") if text.strip() else text
+    except ConfigError:
         value = text
     node = raw
-    parts = key.strip().split(".")
     for part in parts[:-1]:
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
@@ -419,6 +778,8 @@ def _validate(model: type[BaseModel], raw: dict[str, Any], prefix: str = "") -> 
         return model.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(_one_line(exc, model, prefix)) from None
+    except RecursionError:
+        raise ConfigError(f"{prefix or 'config'}: nested too deeply to be a rig config") from None
 
 
 def _one_line(exc: ValidationError, model: type[BaseModel], prefix: str) -> str:
@@ -435,10 +796,23 @@ def _one_line(exc: ValidationError, model: type[BaseModel], prefix: str) -> str:
         if sep and re.fullmatch(r"[\w.]+", sub_key):
             return f"{'.'.join(([prefix] if prefix else []) + loc + [sub_key])}: {rest}"
     value = error.get("input")
-    if error["type"].endswith("_parsing") and isinstance(value, str) and any(c.isalpha() for c in value):
+    if error["type"].endswith("_parsing") and error["type"] not in ("bool_parsing",) and isinstance(value, str) \
+            and any(c.isalpha() for c in value):
         message += "; write a plain number in the unit the key names (SI)"
-    shown = "" if error["type"] in ("value_error", "missing") or isinstance(value, dict) else f" (got {value!r})"
+    if error["type"] == "finite_number":
+        message += "; this key takes no inf or nan"
+    if error["type"] == "literal_error" and isinstance(value, str):
+        choices = re.findall(r"'([^']*)'", error.get("ctx", {}).get("expected", ""))
+        match = difflib.get_close_matches(value, choices, n=1)
+        if match:
+            message += f" (did you mean {match[0]!r}?)"
+    shown = "" if error["type"] in ("value_error", "missing") or isinstance(value, dict) else f" (got {_short(value)})"
     return f"{key}: {message}{shown}"
+
+
+def _short(value: Any) -> str:
+    text = repr(value).replace("\n", " ")
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _close_key(model: type[BaseModel], loc: list[str]) -> str | None:

@@ -22,7 +22,7 @@ from drivers.protocol import NodeIds, Protocol
 from logs.record import CycleRecord, Event, EventLevel, LoopStats
 from rig import build
 from rig.can_io import CanRig, CanRigSettings
-from rig.clock import SimulatedClock, WallClock, apply_realtime, release_realtime
+from rig.clock import SimulatedClock, WallClock, apply_realtime, realtime_request, release_realtime
 from rig.config import RigConfig
 from rig.loop import RigLoop, StopRequest
 from rig.run_log import log_path_for, open_run_log
@@ -67,7 +67,7 @@ def run(
     )
     if live_view:
         loop.on_progress = reporter.with_live_view(config)
-    granted = apply_realtime(rt.sched_fifo, rt.priority, rt.cpu, rt.lock_memory, rt.gc)
+    granted = apply_realtime(realtime_request(rt, "loop"))
     for note in granted.notes:
         reporter.warn(note)
     with _stop_on_signals(stop, restore_signals):
@@ -86,8 +86,7 @@ def run(
         wall_s=result.wall_s,
         bus_load=device_report.bus_load,
         frames_bad=device_report.frames_bad,
-        realtime={"sched_fifo": granted.sched_fifo, "cpu_affinity": granted.cpu_affinity,
-                  "memory_locked": granted.memory_locked, "gc": granted.gc_mode},
+        realtime=granted.summary(),
     )
     if path is not None:
         summary["log"] = str(path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
@@ -11,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from logs.record import CycleRecord, Event
-from plant_emulator.plant import Plant
+from plant_emulator.plant import Plant, choose_kernel
 from plant_emulator.sensors import SensorModel
 from rig import build
 from rig.clock import SimulatedClock
@@ -59,12 +60,15 @@ def simulate(config: RigConfig, log_path: str | Path | None = None, write_log: b
     return RunOutcome(summary=summary, trip=result.trip, result=result, log_path=written)
 
 
-def simulated_rig(config: RigConfig) -> SimulatedRig:
+def simulated_rig(config: RigConfig, duration_s: float | None = None) -> SimulatedRig:
     true_plant = config.true_plant()
     params, initial = build.plant_params(true_plant), build.initial_state(true_plant)
-    # A throwaway step loads numba's compiled integrator now, not inside the timed run.
-    Plant(params, initial, substep_s=config.simulate.substep_s).advance(config.loop.period_s, (0.0,) * params.valve_count)
-    plant = Plant(params, initial, substep_s=config.simulate.substep_s)
+    substep_s = config.simulate.substep_s
+    kernel = choose_kernel(config.simulate.plant_kernel, expected_substeps(config, duration_s))
+    if kernel == "numba":
+        # A throwaway step loads numba's compiled integrator now, not inside the timed run.
+        Plant(params, initial, substep_s=substep_s).advance(config.loop.period_s, (0.0,) * params.valve_count)
+    plant = Plant(params, initial, substep_s=substep_s, kernel=kernel)
     sensors = None
     if config.simulate.sensors == "modelled":
         sensors = SensorModel(build.sensor_params(config.emulator.sensors))
@@ -73,6 +77,13 @@ def simulated_rig(config: RigConfig) -> SimulatedRig:
         encoder_zero_counts=config.emulator.sensors.encoder_zero_counts,
         encoder_resolution_m=config.emulator.sensors.encoder_resolution_m,
     )
+
+
+def expected_substeps(config: RigConfig, duration_s: float | None = None) -> int:
+    """RK4 substeps a run of the configured case will take (the plant's share of its cost)."""
+    period = config.loop.period_s
+    seconds = duration_s if duration_s is not None else config.trajectory.duration_s + config.trajectory.hold_s
+    return math.ceil(seconds / period + 10) * max(1, math.ceil(period / config.simulate.substep_s - 1e-9))
 
 
 def estimation_for(config: RigConfig) -> StateEstimation:

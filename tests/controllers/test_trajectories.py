@@ -101,3 +101,71 @@ def test_bad_trajectories_are_refused():
         build_trajectory("sine", amplitude=0.1)
     with pytest.raises(ValueError, match="positive"):
         build_trajectory("point_to_point", start_m=0.0, end_m=1.0, duration_s=-1.0)
+
+
+# --- the jerk-limited approach move -------------------------------------------------------
+
+from itertools import pairwise  # noqa: E402
+
+from controllers.trajectories import ApproachLimits, JerkLimitedMove, approach  # noqa: E402
+
+LIMITS = dict(max_velocity_mps=0.25, max_acceleration_mps2=1.0, max_jerk_mps3=10.0)
+
+
+def _samples(move, n=20001):
+    return [move.local(i * move.duration_s / (n - 1)) for i in range(n)]
+
+
+@pytest.mark.parametrize("start, end", [(0.5, -0.5), (-0.3, 0.1), (0.0, 0.05), (0.2, 0.2001), (-0.1, -0.1 - 2e-6)])
+def test_double_s_keeps_every_limit_and_ends_at_rest(start, end):
+    move = JerkLimitedMove(start, end, **LIMITS)
+    samples = _samples(move)
+    assert samples[0] == (start, 0.0, 0.0, pytest.approx(math.copysign(10.0, end - start)))
+    assert move.local(move.duration_s) == (end, 0.0, 0.0, 0.0)
+    assert max(abs(s[1]) for s in samples) <= 0.25 * (1 + 1e-12)
+    assert max(abs(s[2]) for s in samples) <= 1.0 * (1 + 1e-12)
+    assert max(abs(s[3]) for s in samples) <= 10.0
+    low, high = sorted((start, end))
+    assert all(low - 1e-12 <= s[0] <= high + 1e-12 for s in samples)                # no overshoot
+    assert all(math.copysign(1.0, end - start) * s[1] >= -1e-15 for s in samples)   # never backwards
+    # Continuous position, velocity and acceleration everywhere (the knots included), even to the end.
+    just_before = move.local(move.duration_s * (1 - 1e-12))
+    assert just_before[0] == pytest.approx(end, abs=1e-12) and abs(just_before[1]) < 1e-10
+    steps = [abs(b[k] - a[k]) for a, b in pairwise(samples) for k in (0, 1, 2)]
+    assert max(steps) < 10.0 * move.duration_s / 20000 * 1.01
+
+
+def test_double_s_durations_are_the_time_optimal_ones():
+    # Long: every limit reached, T = d/v + v/a + a/j.
+    assert JerkLimitedMove(0.5, -0.5, **LIMITS).duration_s == pytest.approx(1.0 / 0.25 + 0.25 / 1.0 + 1.0 / 10.0)
+    # Short: neither v_max nor a_max reached, four jerk ramps of (d / 2j)^(1/3).
+    short = JerkLimitedMove(0.0, 1e-3, **LIMITS)
+    assert short.duration_s == pytest.approx(4 * (1e-3 / 20.0) ** (1 / 3))
+    assert short.peak_velocity_mps == pytest.approx(max(abs(s[1]) for s in _samples(short)), rel=1e-6)
+    # In between: a_max reached, v_max not.
+    middle = JerkLimitedMove(0.0, 0.05, **LIMITS)
+    assert max(abs(s[2]) for s in _samples(middle)) == pytest.approx(1.0)
+    assert middle.peak_velocity_mps < 0.25
+
+
+def test_approach_is_a_trajectory_with_derivatives_and_a_settling_hold():
+    limits = ApproachLimits(**LIMITS, settle_s=0.3, tolerance_m=1e-3)
+    trajectory = approach(0.5, -0.5, limits, viscous_per_mass=KF_OVER_M)
+    move_s = 4.35
+    assert trajectory.duration_s == pytest.approx(move_s + 0.3)
+    assert trajectory.sample(0.0).theta1 == 0.5 and trajectory.sample(move_s + 0.1).theta1 == -0.5
+    assert trajectory.position_range() == (-0.5, 0.5)
+    _check_derivatives(trajectory, (0.05, 0.2, 1.3, 4.2, 4.3))   # inside the phases, away from the knots
+
+
+def test_no_approach_within_the_tolerance_and_bad_limits_are_refused():
+    limits = ApproachLimits(tolerance_m=1e-3)
+    assert approach(-0.5, -0.5, limits, KF_OVER_M) is None
+    assert approach(-0.4995, -0.5, limits, KF_OVER_M) is None
+    assert approach(-0.498, -0.5, limits, KF_OVER_M) is not None
+    with pytest.raises(ValueError, match="max_jerk_mps3"):
+        ApproachLimits(max_jerk_mps3=0.0)
+    with pytest.raises(ValueError, match="settle_s"):
+        ApproachLimits(settle_s=-1.0)
+    with pytest.raises(ValueError, match="distinct"):
+        JerkLimitedMove(0.1, 0.1, **LIMITS)

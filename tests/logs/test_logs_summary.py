@@ -122,3 +122,25 @@ def test_table_says_which_real_time_options_were_refused():
     table = format_summary({"cycles": 3, "realtime": {"sched_fifo": True, "cpu_affinity": False,
                                                       "memory_locked": None, "gc": "frozen"}})
     assert "sched fifo yes, cpu affinity REFUSED, memory locked not asked, gc frozen" in table
+
+
+def test_the_approach_is_reported_apart_and_tracking_figures_ignore_it() -> None:
+    from logs.record import LoopState
+
+    n_approach = 300
+    t = (np.arange(n_approach + N) - n_approach) * DT            # the approach before t = 0
+    theta1 = np.where(t < 0, -0.5 + 0.5 * (t / t[0]), 0.0)        # from 0.0 to -0.5 m, then hold
+    position = theta1.copy()
+    position[:n_approach] += 0.010                                # 10 mm behind while approaching
+    position[n_approach:] += 0.001                                # 1 mm off while tracking
+    state = np.where(t < 0, int(LoopState.APPROACH), int(LoopState.RUN))
+    cycles = {"cycle": np.arange(t.size), "t_s": t, "theta1_m": theta1, "position_m": position, "state": state}
+    summary = summarize(cycles, max_spool_m=1e-3)
+    assert summary["cycles"] == N and summary["max_abs_error_m"] == pytest.approx(0.001)
+    approach = summary["approach"]
+    assert approach["cycles"] == n_approach and approach["duration_s"] == pytest.approx(n_approach * DT)
+    assert approach["from_m"] == pytest.approx(0.010) and approach["to_m"] == pytest.approx(-0.5 + 0.5 / n_approach)
+    assert approach["max_abs_error_m"] == pytest.approx(0.010)
+    assert "approach" in format_summary(summary) and "from +0.0100 m to" in format_summary(summary)
+    without = summarize({k: v[n_approach:] for k, v in cycles.items()}, max_spool_m=1e-3)
+    assert without["approach"] is None and "approach" in SUMMARY_KEYS

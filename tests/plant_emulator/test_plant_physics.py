@@ -264,3 +264,34 @@ def test_user_errors_are_one_line_value_errors():
         plant.advance(1e-3, (math.nan,))
     with pytest.raises(ValueError, match="dt_s"):
         plant.advance(0.0, (0.0,))
+
+
+def test_auto_kernel_is_plain_python_until_numba_would_have_paid(monkeypatch):
+    from plant_emulator import plant as plant_module
+
+    monkeypatch.setattr(plant_module, "_python_substeps_chosen", 0)
+    monkeypatch.setattr(integrator, "numba_loaded", lambda: False)
+    budget = plant_module.PYTHON_SUBSTEP_BUDGET
+    assert plant_module.choose_kernel("auto", budget // 2) == "python"       # a short run: no start-up
+    assert plant_module.choose_kernel("auto", budget // 2) == "python"
+    assert plant_module.choose_kernel("auto", 10) == "numba"                  # a sweep: loading numba pays now
+    monkeypatch.setattr(plant_module, "_python_substeps_chosen", 0)
+    assert plant_module.choose_kernel("auto", budget + 1) == "numba"          # one long run
+    monkeypatch.setattr(integrator, "numba_loaded", lambda: True)
+    assert plant_module.choose_kernel("auto", 10) == "numba"                  # already paid in this process
+    assert plant_module.choose_kernel("python", budget * 10) == "python"      # asked for explicitly
+    with pytest.raises(ValueError, match="kernel"):
+        plant_module.choose_kernel("fortran", 1)
+
+
+def test_plain_python_kernel_keeps_the_fault_hooks():
+    plant = Plant(PlantParams(), paper_initial_state(), kernel="python")
+    plant.advance(0.05, (0.5e-3,))
+    plant.set_valve_stuck(0, 0.2e-3)
+    assert plant.valve_stuck(0) and plant.state.spool_m == (0.2e-3,)
+    plant.advance(0.05, (-0.8e-3,))
+    assert plant.state.spool_m == (0.2e-3,)
+    plant.release_valve(0)
+    plant.advance(0.05, (-0.8e-3,))
+    assert plant.state.spool_m[0] < 0.0
+    assert isinstance(plant.state.x1, float) and isinstance(plant.acceleration_mps2, float)

@@ -90,3 +90,14 @@ def test_modelled_sensors_change_the_frictionless_result_little() -> None:
     ideal = run()["max_abs_error_m"]
     modelled = run("simulate.sensors=modelled")["max_abs_error_m"]
     assert abs(modelled - ideal) < 0.5e-3
+
+
+@pytest.mark.parametrize("friction", [[], FC20_FS45], ids=["frictionless", "fc20_fs45"])
+def test_plain_python_and_numba_plants_give_the_same_run(friction: list[str]) -> None:
+    """simulate.plant_kernel picks the integrator's speed, never its result."""
+    runs = {}
+    for kernel in ("python", "numba"):
+        outcome = simulate(load_config(PAPER, friction + [f"simulate.plant_kernel={kernel}"]))
+        runs[kernel] = [r.true_position_m for r in outcome.result.records]
+    assert len(runs["python"]) == len(runs["numba"]) > 2000
+    assert max(abs(a - b) for a, b in zip(runs["python"], runs["numba"], strict=True)) < 1e-9
