@@ -82,7 +82,7 @@ while True:
         latencies.append(time.perf_counter() - sent)
     else:
         missed += 1
-    valve.send_setpoint(2e-4 if (cycles // 500) % 2 == 0 else -2e-4, c)
+    valve.send_setpoint(2e-4 if (cycles // 500) % 2 == 0 else -2e-4)
     cycles += 1
     if not lockstep:
         next_t += period

@@ -25,7 +25,6 @@ class SetpointFrame:
     valve_index: int          # 0: valve A, 1: valve B
     control_word: int
     setpoint_m: float
-    sync_counter: int
     timestamp_s: float
 
     @property
@@ -125,7 +124,7 @@ class DeviceSide:
             return SyncFrame(int(values[0]), msg.timestamp)
         valve = self._valve_of_setpoint.get(frame_id)
         if valve is not None:
-            return SetpointFrame(valve, int(values[0]), float(values[1]), int(values[2]), msg.timestamp)
+            return SetpointFrame(valve, int(values[0]), float(values[1]), msg.timestamp)
         if frame_id == self._nmt:
             return NmtFrame(int(values[0]), int(values[1]))
         if frame_id == self._estop:
@@ -143,8 +142,8 @@ _EXPECTED_SIGNALS = {
     "EStop": ("SourceNode", "Reason"),
     "Encoder_Position": ("Position", "SyncCounter"),
     "Pressures": ("PressureA", "PressureB", "PressureSupply", "SyncCounter"),
-    "ValveA_Setpoint": ("ControlWord", "Setpoint", "SyncCounter"),
-    "ValveB_Setpoint": ("ControlWord", "Setpoint", "SyncCounter"),
+    "ValveA_Setpoint": ("ControlWord", "Setpoint"),
+    "ValveB_Setpoint": ("ControlWord", "Setpoint"),
     "ValveA_Status": ("StatusWord", "SpoolActual", "SyncCounter"),
     "ValveB_Status": ("StatusWord", "SpoolActual", "SyncCounter"),
     "EMCY_Encoder": ("ErrorCode", "ErrorRegister", "ManufacturerData"),

@@ -136,13 +136,14 @@ class PressureSensors(_SensorDevice):
 class ValveAmplifier(_SensorDevice):
     """One valve amplifier: setpoints out (RPDO), status and actual spool in (TPDO).
 
-    send_setpoint never raises: a setpoint outside the DBC's range is clamped to
+    setpoint_frame never raises: a setpoint outside the DBC's range is clamped to
     it (counted in `clamped`), a non-finite one disables the valve (safe position).
+    send_setpoint hands that frame to the sink given at construction (None: build frames only).
     """
 
     latest: ValveStatusMeasurement | None
 
-    def __init__(self, protocol: Protocol, sink: FrameSink, valve_index: int = 0) -> None:
+    def __init__(self, protocol: Protocol, sink: FrameSink | None = None, valve_index: int = 0) -> None:
         if valve_index not in (0, 1):
             raise ValueError(f"valve index must be 0 (valve A) or 1 (valve B), not {valve_index!r}")
         self.valve_index = valve_index
@@ -150,12 +151,13 @@ class ValveAmplifier(_SensorDevice):
         self._sink = sink
         self._setpoint_id = protocol.ids.valve_setpoint[valve_index]
         self._status_id = protocol.ids.valve_status[valve_index]
-        setpoint_codec = protocol.require_signals(f"{prefix}_Setpoint", ("ControlWord", "Setpoint", "SyncCounter"))
+        self.status_message = f"{prefix}_Status"
+        setpoint_codec = protocol.require_signals(f"{prefix}_Setpoint", ("ControlWord", "Setpoint"))
         self._encode = setpoint_codec.encode_values
         spool = setpoint_codec.signals[1]
         self.setpoint_min_m = float(spool.minimum)
         self.setpoint_max_m = float(spool.maximum)
-        status_codec = protocol.codec(f"{prefix}_Status")
+        status_codec = protocol.codec(self.status_message)
         self._i_status = status_codec.index("StatusWord")
         self._i_spool = status_codec.index("SpoolActual")
         self._i_counter = status_codec.index("SyncCounter")
@@ -167,28 +169,31 @@ class ValveAmplifier(_SensorDevice):
     def subscriptions(self) -> Mapping[int, Handler]:
         return {self._status_id: self._on_status}
 
-    def send_setpoint(self, spool_m: float, sync_counter: int, enable: bool = True, fault_reset: bool = False) -> float:
-        """Send the setpoint for this cycle; returns the spool position actually sent [m]."""
+    def setpoint_frame(self, spool_m: float, *, enable: bool = True, fault_reset: bool = False) -> can.Message:
+        """This cycle's setpoint RPDO (control word + set-point); remembers what it carries."""
         if not math.isfinite(spool_m):
             enable, spool_m = False, 0.0
         if spool_m < self.setpoint_min_m or spool_m > self.setpoint_max_m:
             self.clamped += 1
             spool_m = min(max(spool_m, self.setpoint_min_m), self.setpoint_max_m)
         word = (ControlWord.ENABLE if enable else 0) | (ControlWord.FAULT_RESET if fault_reset else 0)
-        self._sink(can.Message(
-            arbitration_id=self._setpoint_id, data=self._encode(int(word), spool_m, sync_counter & 0xFF),
-            is_extended_id=False,
-        ))
         self.enabled = enable
         self.last_sent_m = spool_m
-        return spool_m
+        return can.Message(arbitration_id=self._setpoint_id, data=self._encode(int(word), spool_m), is_extended_id=False)
 
-    def disable(self, sync_counter: int = 0) -> None:
+    def send_setpoint(self, spool_m: float, *, enable: bool = True, fault_reset: bool = False) -> float:
+        """Send the setpoint for this cycle; returns the spool position actually sent [m]."""
+        frame = self.setpoint_frame(spool_m, enable=enable, fault_reset=fault_reset)
+        if self._sink is not None:
+            self._sink(frame)
+        return self.last_sent_m
+
+    def disable(self) -> None:
         """Safe position: enable cleared, setpoint 0."""
-        self.send_setpoint(0.0, sync_counter, enable=False)
+        self.send_setpoint(0.0, enable=False)
 
-    def fault_reset(self, sync_counter: int = 0) -> None:
-        self.send_setpoint(0.0, sync_counter, enable=False, fault_reset=True)
+    def fault_reset(self) -> None:
+        self.send_setpoint(0.0, enable=False, fault_reset=True)
 
     def _on_status(self, values: Values, msg: can.Message) -> None:
         self.latest = ValveStatusMeasurement(

@@ -127,12 +127,12 @@ class CanRig:
             status = valve.read()
             if status is not None and status.fault:
                 faulted.append("AB"[valve.valve_index])
-            valve.fault_reset(self._counter)
+            valve.fault_reset()
         return faulted
 
     def arm(self, now_s: float) -> None:
         for valve in self.valves:
-            valve.send_setpoint(0.0, self._counter, enable=True)
+            valve.send_setpoint(0.0, enable=True)
         self._safe_sent = False
 
     # ------------------------------------------------------------ each cycle
@@ -189,7 +189,7 @@ class CanRig:
 
     def send(self, spool_m: tuple[float, ...], now_s: float) -> None:
         for valve, u in zip(self.valves, spool_m, strict=True):
-            valve.send_setpoint(u, self._counter, enable=True)
+            valve.send_setpoint(u, enable=True)
 
     def fault(self, now_s: float) -> str | None:
         if self.estop.triggered:
@@ -213,7 +213,7 @@ class CanRig:
             return
         for valve in getattr(self, "valves", []):
             try:
-                valve.disable(self._counter)
+                valve.disable()
             except Exception:  # noqa: BLE001 - the safe path must reach every valve
                 self.health.send_errors += 1
         self._safe_sent = True

@@ -103,12 +103,12 @@ def test_sync_answers_come_back_as_fresh_measurements(pair: tuple[Rig, Emulator]
 
 def test_setpoints_reach_the_valves_with_counter_and_enable(pair: tuple[Rig, Emulator]) -> None:
     rig, emu = pair
-    sent = rig.valves[0].send_setpoint(3.3e-4, sync_counter=17)
-    rig.valves[1].send_setpoint(-5.0, sync_counter=17)  # beyond the DBC range: clamped, never raised
-    rig.valves[1].disable(sync_counter=18)
+    sent = rig.valves[0].send_setpoint(3.3e-4)
+    rig.valves[1].send_setpoint(-5.0)  # beyond the DBC range: clamped, never raised
+    rig.valves[1].disable()
     emu.serve(); emu.serve(); emu.serve()
     a, b, b_off = emu.received
-    assert isinstance(a, SetpointFrame) and a.valve_index == 0 and a.enable and a.sync_counter == 17
+    assert isinstance(a, SetpointFrame) and a.valve_index == 0 and a.enable
     assert a.setpoint_m == pytest.approx(sent, abs=1e-7) == pytest.approx(3.3e-4, abs=1e-7)
     assert b.valve_index == 1 and b.setpoint_m == pytest.approx(rig.valves[1].setpoint_min_m)
     assert rig.valves[1].clamped == 1
@@ -117,7 +117,7 @@ def test_setpoints_reach_the_valves_with_counter_and_enable(pair: tuple[Rig, Emu
 
 def test_non_finite_setpoint_puts_the_valve_in_safe_position(pair: tuple[Rig, Emulator]) -> None:
     rig, emu = pair
-    assert rig.valves[0].send_setpoint(float("nan"), 3) == 0.0
+    assert rig.valves[0].send_setpoint(float("nan")) == 0.0
     emu.serve()
     frame = emu.received[0]
     assert not frame.enable and frame.setpoint_m == 0.0 and not rig.valves[0].enabled
@@ -218,7 +218,7 @@ def test_devices_follow_configured_node_ids(virtual_channel: str) -> None:
     protocol = Protocol(NodeIds(encoder=0x11, pressures=0x21, valve_a=0x41, valve_b=0x42))
     frames: list[can.Message] = []
     valve = ValveAmplifier(protocol, frames.append, 1)
-    valve.send_setpoint(1e-4, 1)
+    valve.send_setpoint(1e-4)
     assert frames[0].arbitration_id == 0x242
     router = FrameRouter(protocol)
     encoder = Encoder(protocol, resolution_m=5e-6, direction=-1)

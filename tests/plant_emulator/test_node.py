@@ -96,7 +96,7 @@ class Setup:
         answers = self.step()
         if spool_m is not None:
             for valve, spool in zip(self.rig.valves, spool_m, strict=True):
-                valve.send_setpoint(spool, counter)
+                valve.send_setpoint(spool)
             self.step()
         self.clock.t += dt_s
         return counter, answers
@@ -288,7 +288,7 @@ def test_model_rests_until_a_valve_is_enabled(setup) -> None:
     s.rig.nmt.start()
     s.step(0.2)
     assert s.node.plant.t_s == 0.0                 # operational, but the valve is not enabled yet
-    s.rig.valves[0].send_setpoint(0.0, 1, enable=True)
+    s.rig.valves[0].send_setpoint(0.0, enable=True)
     s.step()
     s.step(0.05)
     assert s.node.plant.t_s == pytest.approx(0.05, abs=1e-9) and s.node.plant.state.x1 > -0.5
@@ -296,7 +296,7 @@ def test_model_rests_until_a_valve_is_enabled(setup) -> None:
 
 def test_disabled_valve_holds_the_safe_position(setup) -> None:
     s = started(setup())
-    s.rig.valves[0].send_setpoint(0.5e-3, 1, enable=False)
+    s.rig.valves[0].send_setpoint(0.5e-3, enable=False)
     s.step()
     assert s.node.commands() == (0.0,)
     for _ in range(10):
@@ -318,7 +318,7 @@ def test_setpoint_beyond_the_valve_is_clamped_with_the_status_bit(setup) -> None
 def test_setpoints_ignored_when_not_operational(setup) -> None:
     s = setup()
     s.node.start()
-    s.rig.valves[0].send_setpoint(0.5e-3, 1)
+    s.rig.valves[0].send_setpoint(0.5e-3)
     s.step()
     assert s.node.commands() == (0.0,) and s.node.stats.setpoints_ignored == 1
 
@@ -497,7 +497,7 @@ def test_run_loop_answers_in_real_time(setup) -> None:
     worker.start()
     try:
         s.rig.nmt.start()
-        s.rig.valves[0].send_setpoint(0.0, 0, enable=True)    # the model clock starts with the valve
+        s.rig.valves[0].send_setpoint(0.0, enable=True)    # the model clock starts with the valve
         answered = 0
         for _ in range(50):
             counter = s.rig.sync.send()

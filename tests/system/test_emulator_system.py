@@ -70,7 +70,7 @@ def cycles(n, spool, heartbeat=True):
         if done():
             answered += 1
             latencies.append(time.perf_counter() - sent)
-        valve.send_setpoint(spool, c)
+        valve.send_setpoint(spool)
         next_t += period
         pause = next_t - time.perf_counter()
         if pause > 0:
