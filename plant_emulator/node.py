@@ -1,44 +1,25 @@
 """The plant emulator's CAN node: one process impersonating the rig's devices.
 
-It drives a `Plant` and a `SensorModel` (the physics lives there, not here) and
-speaks the rig's protocol through the drivers' device side (drivers.device_side):
+It drives a `Plant` and a `SensorModel` (the physics lives there) and composes
+one conformant CiA 301 slave per device (plant_emulator.node_devices: NMT,
+heartbeat, EMCY, object dictionary from drivers/*.eds with canopen's SDO
+server): the encoder, the pressure transmitters and one valve amplifier per
+valve of the layout. The rest lives in its own module:
 
-- Devices: the encoder, the pressure transmitters and one valve amplifier per
-  valve of the layout (valve_a; valve_b too for two_three_port). Each has its
-  own NMT state and heartbeat.
-- Boot: every device sends its boot-up (heartbeat with state 0) and enters
-  PRE-OPERATIONAL, as CANopen devices do; it answers SYNC and takes setpoints
-  only after an NMT start (NodeParams.start_operational=True makes the devices
-  self-starting instead). NMT stop / enter pre-operational silence the PDOs,
-  reset node / reset communication repeat the boot-up.
-- SYNC c: the answering devices send their TPDOs echoing c (encoder and
-  pressures on every SYNC, the valve status on the SYNCs the DBC's
-  TransmissionType names).
-- Setpoint RPDO: applied when it arrives and held until the next. A disabled
-  valve, a valve that is not operational and a valve in its safe state hold
-  spool 0 (centred/closed). Setpoints beyond the valve's max_spool_m are
-  clamped, with the status word's clamped bit set.
-- Heartbeat consumer: once a valve has heard the rig's heartbeat, a gap longer
-  than rig_heartbeat_timeout_s sends it to its safe position by itself, with an
-  EMCY 0x8130 (CiA 301 heartbeat error) and the fault and safe-position bits
-  in its status word. It stays safe until a control word with fault reset
-  (which also sends the EMCY error reset, code 0). An e-stop frame does the
-  same without an EMCY.
-- Time: the model clock starts when a valve amplifier is first enabled (at
-  power-on for self-starting devices): until the rig arms, the plant rests in
-  its initial state (as with the supply shut off), so a run starts from the
-  state a simulation starts from.
-  In real-time mode the model then follows time.perf_counter: it is advanced
-  to the wall time at every received frame and at least every idle_step_s
-  (with no SYNC at all it runs on with the last setpoints). In lockstep mode
-  it advances exactly period_s per SYNC (advance, sample, send) and not
-  otherwise, so a run is as fast as both sides compute; the first SYNC samples
-  the model at t = 0 without advancing, so SYNC k sees t = (k - 1) period_s,
-  exactly as `rig simulate` samples. Heartbeats, the rig's
-  heartbeat timeout and the latency fault are wall-time in both modes.
+- node_time: when the model runs (from the first enable) and how far (real time, lockstep);
+- node_nmt, node_heartbeat, node_emcy, node_sdo: the CiA 301 parts of a device;
+- faults: what goes wrong and when (drop, latency, stuck sensors, silent heartbeats).
 
-Unknown and malformed frames are counted in the port's BusHealth (through the
-drivers' FrameRouter), never raised.
+Hot path (SYNC -> TPDOs): the answer is prepared when the valves' setpoints
+arrive (model advanced to the next SYNC's time, sensors sampled, frames
+filled), so a SYNC only stamps the counter into the ready frames and sends them
+(no allocation of ours). A SYNC that finds nothing prepared (no setpoint since
+the last one, or a state change since) samples on the spot. A SYNC with or
+without counter byte is answered; one of another length gets EMCY 0x8240.
+
+Receive: ids are looked up before anything else; a frame of another id is
+counted as foreign and dropped before any decoding or model work (the bus also
+gets python-can filters for these ids: kernel filters on SocketCAN).
 """
 
 from __future__ import annotations
@@ -46,31 +27,37 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import can
 
 from controllers.types import ValveLayout
 from drivers.bus import BusPort
-from drivers.codec import Values
 from drivers.device_side import DeviceSide
-from drivers.protocol import ControlWord, NmtCommand, NmtState, NodeIds, Protocol, StatusWord
-from drivers.router import FrameRouter
+from drivers.eds import eds_path, load_od
+from drivers.protocol import SYNC_COUNTER_MAX, NodeIds, Protocol
 from plant_emulator.faults import FaultInjector, FaultParams
+from plant_emulator.node_devices import (
+    DeviceSettings,
+    EmulatedDevice,
+    EncoderDevice,
+    PressureDevice,
+    ValveDevice,
+)
+from plant_emulator.node_emcy import EMCY_ERROR_RESET, EMCY_HEARTBEAT_ERROR, EMCY_SYNC_LENGTH
+
+__all__ = ["EMCY_ERROR_RESET", "EMCY_HEARTBEAT_ERROR", "EmulatorNode", "NodeParams", "NodeStats"]
+from plant_emulator.node_time import ModelTime
 from plant_emulator.plant import Plant
 from plant_emulator.sensors import SensorModel
 
 Clock = Callable[[], float]
 
-EMCY_HEARTBEAT_ERROR = 0x8130        # CiA 301: life guard error or heartbeat error
-EMCY_ERROR_RESET = 0x0000            # CiA 301: error reset / no error
-ERROR_REGISTER_COMMUNICATION = 0x11  # CiA 301 error register: generic error (bit 0) + communication (bit 4)
-_MIN_ADVANCE_S = 1.0e-6              # shorter real-time gaps wait for the next event
 STALE_SYNC_PERIODS = 2.0             # real time: a SYNC queued longer than this is not answered
-
 VALVE_ROLES = ("valve_a", "valve_b")
-_STATUS_MESSAGES = ("ValveA_Status", "ValveB_Status")
+ROLES = ("encoder", "pressures", *VALVE_ROLES)
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,19 +66,30 @@ class NodeParams:
 
     layout: ValveLayout = ValveLayout.FIVE_PORT
     node_ids: NodeIds = field(default_factory=NodeIds)
-    period_s: float = 1.0e-3              # lockstep: model time per SYNC
+    period_s: float = 1.0e-3              # lockstep: model time per SYNC; real time: the SYNC period expected
     lockstep: bool = False
-    heartbeat_period_s: float = 0.1
-    rig_heartbeat_timeout_s: float = 0.3  # the valves' consumer heartbeat time for the rig
+    heartbeat_period_s: float = 0.1       # every device's 0x1017 at power-on
+    rig_heartbeat_timeout_s: float = 0.3  # the valves' consumer heartbeat time for the rig (0x1016)
+    rpdo_deadline_s: float = 0.0          # the valves' RPDO deadline at power-on (0x1400:05; 0 off, the rig sets it)
     idle_step_s: float = 1.0e-3           # real time: longest gap between model advances
     start_operational: bool = False       # False: CANopen boot (pre-operational until NMT start)
     faults: FaultParams = field(default_factory=FaultParams)
+    eds: Mapping[str, str] = field(default_factory=dict)          # role -> EDS file (default: drivers/)
+    without_sdo: frozenset[str] = frozenset()                      # roles that are DBC-only devices
+    absent: frozenset[str] = frozenset()                           # roles nobody impersonates
+    device_types: Mapping[str, int] = field(default_factory=dict)  # role -> 0x1000 reported instead
 
     def __post_init__(self) -> None:
         for name in ("period_s", "heartbeat_period_s", "rig_heartbeat_timeout_s", "idle_step_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"NodeParams.{name} must be finite and > 0, got {value!r}")
+        if not (math.isfinite(self.rpdo_deadline_s) and self.rpdo_deadline_s >= 0.0):
+            raise ValueError(f"NodeParams.rpdo_deadline_s must be finite and >= 0, got {self.rpdo_deadline_s!r}")
+
+    def roles(self) -> tuple[str, ...]:
+        used = ROLES[: 2 + self.layout.valve_count]
+        return tuple(role for role in used if role not in self.absent)
 
 
 @dataclass(slots=True)
@@ -99,47 +97,14 @@ class NodeStats:
     syncs_served: int = 0
     syncs_ignored: int = 0      # no device operational
     syncs_stale: int = 0        # real time: queued too long to be worth an answer
+    syncs_prepared: int = 0     # answered from frames prepared at the setpoints
     frames_sent: int = 0
     frames_dropped: int = 0     # drop fault
+    foreign: int = 0            # frames of ids no device listens to (dropped before decoding)
     setpoints: int = 0
     setpoints_ignored: int = 0  # valve not operational
     heartbeat_trips: int = 0    # valve safe by the rig-heartbeat watchdog (per valve)
-    emcy_sent: int = 0
-
-
-@dataclass(slots=True)
-class ValveDevice:
-    """One valve amplifier's state as the rig sees it through its status word."""
-
-    index: int
-    role: str
-    enabled: bool = False
-    setpoint_m: float = 0.0
-    clamped: bool = False
-    safe_reason: str | None = None   # "heartbeat" or "estop": latched until a fault reset
-
-    @property
-    def command_m(self) -> float:
-        """What the amplifier drives the spool to: the setpoint, or 0 (safe position)."""
-        return self.setpoint_m if self.enabled and self.safe_reason is None else 0.0
-
-    def status_word(self) -> int:
-        word = 0
-        if self.enabled and self.safe_reason is None:
-            word |= StatusWord.ENABLED
-        else:
-            word |= StatusWord.SAFE_POSITION
-        if self.safe_reason == "heartbeat":
-            word |= StatusWord.FAULT
-        if self.clamped:
-            word |= StatusWord.SETPOINT_CLAMPED
-        return int(word)
-
-    def go_safe(self, reason: str | None) -> None:
-        self.enabled = False
-        self.setpoint_m = 0.0
-        if reason is not None:
-            self.safe_reason = reason
+    deadline_trips: int = 0     # valve safe by the RPDO deadline (per valve)
 
 
 class EmulatorNode:
@@ -163,84 +128,124 @@ class EmulatorNode:
         self.protocol = Protocol(params.node_ids)
         self.side = DeviceSide(self.protocol)
         self.health = port.health
-        self.router = FrameRouter(self.protocol, port.health)
         self.stats = NodeStats()
         self.faults = FaultInjector(params.faults)
-        count = params.layout.valve_count
-        self.valves = [ValveDevice(i, VALVE_ROLES[i]) for i in range(count)]
-        self.roles: tuple[str, ...] = ("encoder", "pressures", *VALVE_ROLES[:count])
-        self.nmt_state: dict[str, NmtState] = dict.fromkeys(self.roles, NmtState.PRE_OPERATIONAL)
-        self._node_id = {role: getattr(params.node_ids, role) for role in self.roles}
-        self._max_spool_m = plant.params.cylinder.max_spool_m
-        self._pressure_range = _signal_range(self.protocol, "Pressures", "PressureA")
-        self._counts_range = _signal_range(self.protocol, "Encoder_Position", "Position")
-        self._spool_range = _signal_range(self.protocol, "ValveA_Status", "SpoolActual")
-        self._subscribe()
+        self.time = ModelTime(plant, params.period_s, params.lockstep)
+        self.devices: dict[str, EmulatedDevice] = {role: self._make_device(role) for role in params.roles()}
+        self.valves: list[ValveDevice] = [d for d in self.devices.values() if isinstance(d, ValveDevice)]
+        self.encoder = self.devices.get("encoder")
+        self.pressures = self.devices.get("pressures")
+        self.roles = tuple(self.devices)
+        self._handlers: dict[int, Callable[[can.Message], None]] = self._routes()
         self._started_s: float | None = None
-        self._model_origin_s: float | None = None   # wall time of model time 0 (None: not running yet)
-        self._lockstep_primed = False                # lockstep: the t = 0 sample has been taken
         self._now_s = 0.0
-        self._next_heartbeat_s = math.inf
-        self._rig_seen_s: float | None = None
+        self._last_sync_t_s: float | None = None    # model time of the last SYNC answered
+        self._advanced_for_next = False             # the plant is already at the next SYNC's model time
+        self._frames_ready = False                  # the TPDOs hold a sample of the plant as it is now
+        self._setpoints_pending = 0                 # valves' setpoints since the last SYNC
         self._delayed: list[tuple[float, int, can.Message]] = []
         self._delayed_seq = 0
 
-    # -- wiring ---------------------------------------------------------------
-    def _subscribe(self) -> None:
+    # -- wiring ----------------------------------------------------------------------
+    def _make_device(self, role: str) -> EmulatedDevice:
+        p = self.params
+        node_id = getattr(p.node_ids, role)
+        path = Path(p.eds[role]) if role in p.eds else eds_path(role)
+        settings = DeviceSettings(
+            heartbeat_period_s=p.heartbeat_period_s, self_starting=p.start_operational,
+            sdo=role not in p.without_sdo, device_type=p.device_types.get(role),
+            tpdo_every=None, rig_node_id=p.node_ids.rig, rig_heartbeat_timeout_s=p.rig_heartbeat_timeout_s,
+            rpdo_deadline_s=p.rpdo_deadline_s,
+        )
+        args = (role, node_id, self.protocol, self.side, load_od(path, node_id), settings, self._send)
+        if role == "encoder":
+            return EncoderDevice(*args)
+        if role == "pressures":
+            return PressureDevice(*args)
+        return ValveDevice(*args, index=VALVE_ROLES.index(role), max_spool_m=self.plant.params.cylinder.max_spool_m)
+
+    def _routes(self) -> dict[int, Callable[[can.Message], None]]:
         ids = self.protocol.ids
-        self.router.subscribe(ids.sync, self._on_sync)
-        self.router.subscribe(ids.nmt, self._on_nmt)
-        self.router.subscribe(ids.estop, self._on_estop)
-        self.router.subscribe(ids.heartbeat["rig"], self._on_rig_heartbeat)
+        routes: dict[int, Callable[[can.Message], None]] = {
+            ids.sync: self._on_sync, ids.nmt: self._on_nmt, ids.estop: self._on_estop,
+            ids.heartbeat["rig"]: self._on_rig_heartbeat,
+        }
         for valve in self.valves:
-            self.router.subscribe(ids.valve_setpoint[valve.index], self._setpoint_handler(valve))
+            routes[ids.valve_setpoint[valve.index]] = self._setpoint_handler(valve)
+        for device in self.devices.values():
+            if device.sdo is not None:
+                routes[device.sdo.rx_id] = device.handle_sdo
+        return routes
 
-    def _setpoint_handler(self, valve: ValveDevice) -> Callable[[Values, can.Message], None]:
-        return lambda values, msg: self._on_setpoint(valve, values)
+    def listened_ids(self) -> frozenset[int]:
+        """Every id a device here takes (for the bus's receive filters)."""
+        return frozenset(self._handlers)
 
-    # -- lifecycle --------------------------------------------------------------
+    def _setpoint_handler(self, valve: ValveDevice) -> Callable[[can.Message], None]:
+        return lambda msg: self._on_setpoint(valve, msg)
+
+    # -- lifecycle ---------------------------------------------------------------------
     @property
     def started(self) -> bool:
         return self._started_s is not None
 
     def start(self, now_s: float | None = None) -> None:
-        """Power on: the model clock starts, every device boots (boot-up message)."""
+        """Power on: every device boots (boot-up message); self-starting devices start the model clock."""
         now = self.clock() if now_s is None else now_s
         self._started_s = now
         self._now_s = now
         if self.params.start_operational:
-            self._start_model(now)
-        for role in self.roles:
-            self._boot(role)
-        self._next_heartbeat_s = now + self.params.heartbeat_period_s
+            self.time.start(now)
+        for device in self.devices.values():
+            device.boot(now)
 
     @property
     def model_running(self) -> bool:
-        return self._model_origin_s is not None
+        return self.time.running
 
-    def _start_model(self, now: float) -> None:
-        if self._model_origin_s is None:
-            self._model_origin_s = now - self.plant.t_s   # model time t_s corresponds to wall time now
+    @property
+    def nmt_state(self) -> dict[str, int]:
+        return {role: device.nmt.state for role, device in self.devices.items()}
+
+    @property
+    def emcy_sent(self) -> int:
+        return sum(device.emcy.sent for device in self.devices.values())
 
     def elapsed_s(self, now_s: float | None = None) -> float:
         """Wall time since start()."""
         now = self.clock() if now_s is None else now_s
         return 0.0 if self._started_s is None else now - self._started_s
 
-    def _boot(self, role: str) -> None:
-        self._send(self.side.boot_up(role))
-        self.nmt_state[role] = NmtState.OPERATIONAL if self.params.start_operational else NmtState.PRE_OPERATIONAL
-        if role in VALVE_ROLES:
-            self._leave_operational(role)
+    def commands(self) -> tuple[float, ...]:
+        return tuple(valve.command_m for valve in self.valves) or (0.0,) * self.params.layout.valve_count
 
-    # -- events ---------------------------------------------------------------------
+    def advance_to(self, now_s: float) -> None:
+        """Real time: integrate the model up to wall time now_s with the valves' current commands."""
+        if self.time.catch_up(now_s, self.commands()):
+            self._frames_ready = False
+            self._timed_faults()
+
+    # -- events ---------------------------------------------------------------------------
     def handle(self, msg: can.Message, now_s: float | None = None) -> bool:
-        """One received frame (advancing the real-time model to now first); True if it was good."""
-        now = self.clock() if now_s is None else now_s
-        if not self.params.lockstep:
-            self.advance_to(now)
-        self._now_s = now
-        return self.router.dispatch(msg)
+        """One received frame; True if a device here took it. Foreign ids cost one dict lookup."""
+        handler = self._handlers.get(msg.arbitration_id)
+        if handler is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+            self._count_refused(msg)
+            return False
+        self._now_s = self.clock() if now_s is None else now_s
+        handler(msg)
+        return True
+
+    def _count_refused(self, msg: can.Message) -> None:
+        health = self.health
+        if msg.is_error_frame:
+            health.error_frames += 1
+        elif msg.is_remote_frame:
+            health.remote_frames += 1
+        else:
+            self.stats.foreign += 1
+            health.unknown_id += 1
+            health.last_unknown_id = msg.arbitration_id
 
     def poll(self, now_s: float | None = None, limit: int = 1000) -> int:
         """Handle every frame already queued on the port (no waiting); returns how many."""
@@ -259,25 +264,13 @@ class EmulatorNode:
         self._now_s = now
         if not self.params.lockstep:
             self.advance_to(now)
-        self._timed_faults()
-        self._watch_rig_heartbeat(now)
+        self._watch_valves(now)
         self._send_heartbeats(now)
         self._release_delayed(now)
         wake = now + self.params.idle_step_s
         if self._delayed:
             wake = min(wake, self._delayed[0][0])
-        return min(wake, self._next_heartbeat_s)
-
-    def advance_to(self, now_s: float) -> None:
-        """Real time: integrate the model up to wall time now_s with the valves' current commands."""
-        if self._model_origin_s is None:
-            return
-        dt = (now_s - self._model_origin_s) - self.plant.t_s
-        if dt >= _MIN_ADVANCE_S:
-            self.plant.advance(dt, self.commands())
-
-    def commands(self) -> tuple[float, ...]:
-        return tuple(valve.command_m for valve in self.valves)
+        return min([wake] + [device.heartbeat.next_s for device in self.devices.values()])
 
     def run(self, should_stop: Callable[[], bool] = lambda: False, duration_s: float | None = None) -> None:
         """The node's main loop until should_stop() or duration_s of wall time; never busy-spins."""
@@ -290,7 +283,7 @@ class EmulatorNode:
             now = clock()
             if now >= end:
                 break
-            if now >= wake:        # time-driven work only when due: handle() advances the model itself
+            if now >= wake:
                 wake = self.service(now)
             errors = self.health.receive_errors
             msg = port.recv(max(0.0, min(wake, end) - clock()))
@@ -301,93 +294,119 @@ class EmulatorNode:
             elif self.health.receive_errors != errors:
                 time.sleep(self.params.idle_step_s)  # a failing bus returns at once: do not spin on it
 
-    # -- frame handlers ------------------------------------------------------------------
-    def _on_sync(self, values: Values, msg: can.Message) -> None:
-        counter = int(values[0])
-        if not self.params.lockstep and _queued_s(msg) > STALE_SYNC_PERIODS * self.params.period_s:
+    # -- SYNC: sample, or send what was prepared -------------------------------------------------
+    def _on_sync(self, msg: can.Message) -> None:
+        data = msg.data
+        if len(data) > 1:
+            self.health.wrong_dlc += 1
+            self._emcy_all(EMCY_SYNC_LENGTH)
+            return
+        counter = data[0] if data else 0
+        if data and not 1 <= counter <= SYNC_COUNTER_MAX:
+            self.health.out_of_range += 1     # CiA 301: a SYNC counter runs 1..240
+            return
+        lockstep = self.params.lockstep
+        if not lockstep and _queued_s(msg) > STALE_SYNC_PERIODS * self.params.period_s:
             # Held up (a stalled CPU) while SYNCs queued: answering each in turn would keep every
             # answer behind, and the rig takes an answer at most one cycle late. Answer the newest.
             self.stats.syncs_stale += 1
+            self._advanced_for_next = self._frames_ready = False
             return
-        if self.params.lockstep and self._model_origin_s is not None:
-            if self._lockstep_primed:
-                self.plant.advance(self.params.period_s, self.commands())
-                self._timed_faults()
-            self._lockstep_primed = True
-        operational = self.nmt_state
-        encoder_on = operational["encoder"] is NmtState.OPERATIONAL
-        pressures_on = operational["pressures"] is NmtState.OPERATIONAL
-        valves_on = [v for v in self.valves if operational[v.role] is NmtState.OPERATIONAL]
-        if not (encoder_on or pressures_on or valves_on):
+        answering = [d for d in self.devices.values() if d.nmt.operational]
+        if not answering:
             self.stats.syncs_ignored += 1
             return
+        if self._advanced_for_next and self._frames_ready:
+            self.stats.syncs_prepared += 1
+        else:
+            self._sample_for_sync(self._now_s)
         self.stats.syncs_served += 1
+        for device in answering:
+            if device.schedule.due(counter):
+                device.last_counter = counter
+                self._emit(device.tpdo.stamp(counter))
+        self._last_sync_t_s = self.plant.t_s
+        self._advanced_for_next = self._frames_ready = False
+        self._setpoints_pending = 0
+
+    def _sample_for_sync(self, now: float) -> None:
+        if not self._advanced_for_next:
+            advanced = self.time.step_for_sync(self.commands()) if self.params.lockstep \
+                else self.time.catch_up(now, self.commands())
+            if advanced:
+                self._timed_faults()
+        if not self._frames_ready:
+            self._fill_frames()
+
+    def _prepare_next_answer(self) -> None:
+        """All setpoints are in: advance to the next SYNC's model time and fill the TPDOs now."""
+        if self.time.advance_for_next_sync(self._last_sync_t_s, self.commands()):
+            self._timed_faults()
+        self._advanced_for_next = True
+        self._fill_frames()
+
+    def _fill_frames(self) -> None:
         state = self.plant.state
         readings = self.sensors.sample(state, self.plant.supply_pa)
-        side = self.side
-        if encoder_on:
-            counts = int(_clip(readings.encoder_counts, self._counts_range))
-            self._emit(side.encoder_position(counts, counter))
-        if pressures_on:
+        if self.encoder is not None:
+            self.encoder.fill(int(_clip(readings.encoder_counts, self._range("Encoder_Position", "Position"))))
+        if self.pressures is not None:
             extra_a, extra_b, extra_s = self.faults.extra_pressure_noise()
-            low_high = self._pressure_range
-            self._emit(side.pressures(
-                _clip(readings.pressure_a_pa + extra_a, low_high),
-                _clip(readings.pressure_b_pa + extra_b, low_high),
-                _clip(readings.pressure_supply_pa + extra_s, low_high),
-                counter,
-            ))
-        for valve in valves_on:
-            if side.due_on_sync(_STATUS_MESSAGES[valve.index], counter):
-                spool = _clip(state.spool_m[valve.index], self._spool_range)
-                self._emit(side.valve_status(valve.index, valve.status_word(), spool, counter))
+            low_high = self._range("Pressures", "PressureA")
+            self.pressures.fill(_clip(readings.pressure_a_pa + extra_a, low_high),
+                                _clip(readings.pressure_b_pa + extra_b, low_high),
+                                _clip(readings.pressure_supply_pa + extra_s, low_high))
+        spool_range = self._range("ValveA_Status", "SpoolActual")
+        for valve in self.valves:
+            valve.fill(_clip(state.spool_m[valve.index], spool_range))
+        self._frames_ready = True
 
-    def _on_setpoint(self, valve: ValveDevice, values: Values) -> None:
-        if self.nmt_state[valve.role] is not NmtState.OPERATIONAL:
-            self.stats.setpoints_ignored += 1
+    def _range(self, message: str, signal: str) -> tuple[float, float]:
+        cache = self.__dict__.setdefault("_ranges", {})
+        key = (message, signal)
+        if key not in cache:
+            codec = self.protocol.codec(message)
+            layout = codec.signals[codec.index(signal)]
+            cache[key] = (float(layout.minimum), float(layout.maximum))
+        return cache[key]
+
+    # -- the other frames -------------------------------------------------------------------------
+    def _on_setpoint(self, valve: ValveDevice, msg: can.Message) -> None:
+        now = self._now_s
+        if not self.params.lockstep:
+            self.advance_to(now)   # the old setpoint held until this one arrived
+        applied = valve.on_rpdo(msg.data, now if not self.params.lockstep else self.plant.t_s)
+        self._frames_ready = False
+        if not applied:
+            self.stats.setpoints_ignored += not valve.nmt.operational
             return
         self.stats.setpoints += 1
-        word = int(values[0])
-        if word & ControlWord.FAULT_RESET and valve.safe_reason is not None:
-            if valve.safe_reason == "heartbeat":
-                self._send_emcy(valve.role, EMCY_ERROR_RESET, 0)
-            valve.safe_reason = None
-        setpoint = float(values[1])
-        limit = self._max_spool_m
-        valve.clamped = abs(setpoint) > limit
-        if valve.clamped:
-            setpoint = math.copysign(limit, setpoint)
-        valve.enabled = bool(word & ControlWord.ENABLE)
-        valve.setpoint_m = setpoint if valve.enabled else 0.0
         if valve.enabled:
-            self._start_model(self._now_s)   # the supply opens with the amplifier: the plant rests until then
+            self.time.start(now)   # the supply opens with the amplifier: the plant rests until then
+        self._setpoints_pending += 1
+        if self._setpoints_pending == len(self.valves) and not self._advanced_for_next:
+            self._prepare_next_answer()
 
-    def _on_nmt(self, values: Values, msg: can.Message) -> None:
-        command, node = int(values[0]), int(values[1])
-        for role in self.roles:
-            if node not in (0, self._node_id[role]):
-                continue
-            if command == NmtCommand.START:
-                self.nmt_state[role] = NmtState.OPERATIONAL
-            elif command == NmtCommand.STOP:
-                self.nmt_state[role] = NmtState.STOPPED
-            elif command == NmtCommand.ENTER_PRE_OPERATIONAL:
-                self.nmt_state[role] = NmtState.PRE_OPERATIONAL
-            elif command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
-                if command == NmtCommand.RESET_NODE and role in VALVE_ROLES:
-                    self._valve(role).safe_reason = None   # application reset: power-on state
-                self._boot(role)
-            if self.nmt_state[role] is not NmtState.OPERATIONAL and role in VALVE_ROLES:
-                self._leave_operational(role)
+    def _on_nmt(self, msg: can.Message) -> None:
+        if len(msg.data) != 2:
+            self.health.wrong_dlc += 1
+            return
+        command, node = msg.data[0], msg.data[1]
+        for device in self.devices.values():
+            if device.nmt.addressed(node):
+                device.nmt_command(command, self._now_s)
+        self._frames_ready = False
 
-    def _on_estop(self, values: Values, msg: can.Message) -> None:
+    def _on_estop(self, msg: can.Message) -> None:
         for valve in self.valves:
             valve.go_safe("estop")
+        self._frames_ready = False
 
-    def _on_rig_heartbeat(self, values: Values, msg: can.Message) -> None:
-        self._rig_seen_s = self._now_s
+    def _on_rig_heartbeat(self, msg: can.Message) -> None:
+        for valve in self.valves:
+            valve.consumer.heard(msg.data, self._now_s)
 
-    # -- time-driven ------------------------------------------------------------------------
+    # -- time-driven ----------------------------------------------------------------------------------
     def _timed_faults(self) -> None:
         if not self.faults.timed_pending:
             return
@@ -398,32 +417,33 @@ class EmulatorNode:
             for valve in self.valves:
                 self.plant.set_valve_stuck(valve.index)
 
-    def _watch_rig_heartbeat(self, now: float) -> None:
-        """CiA 301 heartbeat consumer: armed by the first rig heartbeat, active unless stopped."""
-        seen = self._rig_seen_s
-        if seen is None or now - seen <= self.params.rig_heartbeat_timeout_s:
-            return
+    def _watch_valves(self, now: float) -> None:
+        deadline_now = self.plant.t_s if self.params.lockstep else now   # lockstep: SYNCs are the clock
         for valve in self.valves:
-            if valve.safe_reason is None and self.nmt_state[valve.role] is not NmtState.STOPPED:
-                valve.go_safe("heartbeat")
+            if valve.check_consumer(now):
                 self.stats.heartbeat_trips += 1
-                self._send_emcy(valve.role, EMCY_HEARTBEAT_ERROR, ERROR_REGISTER_COMMUNICATION)
+                self._frames_ready = False
+            if valve.check_deadline(deadline_now):
+                self.stats.deadline_trips += 1
+                self._frames_ready = False
 
     def _send_heartbeats(self, now: float) -> None:
-        if now < self._next_heartbeat_s:
-            return
-        if not self.faults.heartbeats_silent(self.elapsed_s(now)):
-            for role in self.roles:
-                self._send(self.side.heartbeat(role, self.nmt_state[role]))
-        # Absolute schedule; after a stall restart from now instead of bursting.
-        self._next_heartbeat_s = max(self._next_heartbeat_s + self.params.heartbeat_period_s, now)
+        silent = self.faults.heartbeats_silent(self.elapsed_s(now))
+        for device in self.devices.values():
+            if device.heartbeat.due(now) and not silent:
+                self._send(device.heartbeat_frame())
 
     def _release_delayed(self, now: float) -> None:
         delayed = self._delayed
         while delayed and delayed[0][0] <= now:
             self._send(heapq.heappop(delayed)[2])
 
-    # -- sending ---------------------------------------------------------------------------
+    def _emcy_all(self, code: int) -> None:
+        for device in self.devices.values():
+            if not device.nmt.stopped:
+                device.emcy.signal(code)
+
+    # -- sending -------------------------------------------------------------------------------------
     def _emit(self, msg: can.Message) -> None:
         """A sensor frame, through the drop and latency faults."""
         if self.faults.drop():
@@ -432,7 +452,8 @@ class EmulatorNode:
         latency = self.params.faults.latency_s
         if latency > 0.0:
             self._delayed_seq += 1
-            heapq.heappush(self._delayed, (self._now_s + latency, self._delayed_seq, msg))
+            copy = can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data), is_extended_id=False)
+            heapq.heappush(self._delayed, (self._now_s + latency, self._delayed_seq, copy))
             return
         self._send(msg)
 
@@ -440,35 +461,19 @@ class EmulatorNode:
         if self.port.send(msg):
             self.stats.frames_sent += 1
 
-    def _send_emcy(self, role: str, code: int, register: int) -> None:
-        self._send(self.side.emcy(role, code, register))
-        self.stats.emcy_sent += 1
-
-    def _valve(self, role: str) -> ValveDevice:
-        return self.valves[VALVE_ROLES.index(role)]
-
-    def _leave_operational(self, role: str) -> None:
-        """A valve that stops taking setpoints holds its safe position (the last setpoint is void)."""
-        self._valve(role).go_safe(None)
-
-    # -- reporting -------------------------------------------------------------------------------
+    # -- reporting ----------------------------------------------------------------------------------------
     def summary(self) -> str:
         s = self.stats
-        return (f"{s.syncs_served} SYNCs served ({s.syncs_stale} too stale to answer), {s.frames_sent} frames sent, "
-                f"{s.frames_dropped} dropped, "
-                f"{self.health.frames_bad} bad frames, {s.heartbeat_trips} heartbeat trips, "
+        return (f"{s.syncs_served} SYNCs served ({s.syncs_prepared} prepared at the setpoint, "
+                f"{s.syncs_stale} too stale to answer), {s.frames_sent} frames sent, {s.frames_dropped} dropped, "
+                f"{s.foreign} foreign, {self.health.frames_bad - self.health.unknown_id} bad frames, "
+                f"{s.heartbeat_trips} heartbeat trips, {s.deadline_trips} deadline trips, "
                 f"model t={self.plant.t_s:.3f} s")
 
 
 def _queued_s(msg: can.Message) -> float:
     """How long a received frame waited for us (its receive timestamp is wall-clock time; 0: none)."""
     return time.time() - msg.timestamp if msg.timestamp > 0.0 else 0.0
-
-
-def _signal_range(protocol: Protocol, message: str, signal: str) -> tuple[float, float]:
-    codec = protocol.codec(message)
-    layout = codec.signals[codec.index(signal)]
-    return float(layout.minimum), float(layout.maximum)
 
 
 def _clip(value: float, low_high: tuple[float, float]) -> float:

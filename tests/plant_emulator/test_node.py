@@ -344,12 +344,16 @@ def test_rig_heartbeat_loss_sends_the_valve_safe_with_emcy(setup) -> None:
     event = s.rig.emcy.active["valve_a"]
     assert event.error_code == EMCY_HEARTBEAT_ERROR
     assert s.node.stats.heartbeat_trips == 1
+    # 0x1029:01 = 0 (the EDS default): the valve falls back to pre-operational, the sensors go on
+    assert s.node.nmt_state == {"encoder": NmtState.OPERATIONAL, "pressures": NmtState.OPERATIONAL,
+                                "valve_a": NmtState.PRE_OPERATIONAL}
+    s.rig.heartbeat()
+    s.rig.nmt.start("valve_a")
     for _ in range(10):                            # latched: enable alone does not reopen it
         s.cycle(spool_m=(0.5e-3,))
     status = s.rig.valves[0].latest
     assert status.safe_position and status.fault and not status.enabled
     assert s.node.commands() == (0.0,) and s.node.stats.heartbeat_trips == 1   # one EMCY, not one per cycle
-    s.rig.heartbeat()
     s.rig.valves[0].fault_reset()
     s.step()
     assert s.rig.emcy.events[-1].error_code == EMCY_ERROR_RESET and "valve_a" not in s.rig.emcy.active
@@ -458,13 +462,16 @@ def test_heartbeat_silence_stops_the_devices_heartbeats(setup) -> None:
 def test_lockstep_advances_one_period_per_sync_and_not_otherwise(setup) -> None:
     s = started(setup(lockstep=True, period_s=2e-3))
     s.cycle(spool_m=(0.5e-3,), dt_s=0.1)           # this cycle's setpoint enables the valve: the model starts
+    assert s.node.plant.t_s == 0.0                 # the first SYNC after it will sample t = 0, as rig simulate does
     s.cycle(spool_m=(0.5e-3,), dt_s=0.1)
-    assert s.node.plant.t_s == 0.0                 # the first SYNC after it samples t = 0, as rig simulate does
+    # Its setpoint prepared the next answer: the plant is at the next SYNC's model time already.
+    assert s.node.plant.t_s == pytest.approx(2e-3, abs=1e-12)
     for _ in range(25):
         s.cycle(spool_m=(0.5e-3,), dt_s=0.1)       # wall time runs far ahead of the model
-    assert s.node.plant.t_s == pytest.approx(25 * 2e-3, abs=1e-12)
+    assert s.node.plant.t_s == pytest.approx(26 * 2e-3, abs=1e-12)
     s.step(1.0)
-    assert s.node.plant.t_s == pytest.approx(25 * 2e-3, abs=1e-12)
+    assert s.node.plant.t_s == pytest.approx(26 * 2e-3, abs=1e-12)
+    assert s.node.stats.syncs_prepared == 26
 
 
 # -- robustness ---------------------------------------------------------------------------------------------
@@ -482,7 +489,9 @@ def test_malformed_and_unknown_frames_are_counted_not_raised(setup) -> None:
     ]
     for msg in bad:
         s.rig.port.send(msg)
-    assert s.step() == []
+    emcy = s.step()                                 # only the SYNC of DLC 2 is answered: EMCY 0x8240 from each
+    assert sorted(ids_of(emcy)) == sorted(s.rig.protocol.ids.emcy[r] for r in ("encoder", "pressures", "valve_a"))
+    assert {e.error_code for e in s.rig.emcy.events} == {0x8240}
     health = s.node.health
     assert (health.unknown_id, health.wrong_dlc, health.out_of_range, health.remote_frames,
             health.error_frames) == (2, 2, 1, 1, 1)
