@@ -50,6 +50,12 @@ def _open_error_line(kwargs: Mapping[str, Any], error: BaseException) -> str:
     return f"cannot open CAN bus interface={interface!r} channel={channel!r}: {reason}"
 
 
+def accept_only(bus: can.BusABC, ids: Iterable[int]) -> None:
+    """Receive only these standard ids: python-can's can_filters, kernel filters on SocketCAN
+    (foreign traffic never reaches the process), checked before decoding elsewhere."""
+    bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(set(ids))])
+
+
 class BusPort:
     """send/recv over a bus, dropping the frames this node sent itself.
 
@@ -60,10 +66,13 @@ class BusPort:
     Errors never leave send/recv: they are counted in `health`.
     """
 
-    def __init__(self, bus: can.BusABC, own_ids: Iterable[int] = (), health: BusHealth | None = None) -> None:
+    def __init__(self, bus: can.BusABC, own_ids: Iterable[int] = (), health: BusHealth | None = None,
+                 accept_ids: Iterable[int] | None = None) -> None:
         self.bus = bus
         self.own_ids = frozenset(own_ids)
         self.health = health if health is not None else BusHealth()
+        if accept_ids is not None:
+            accept_only(bus, accept_ids)
 
     def send(self, msg: can.Message) -> bool:
         try:

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import canopen
-from canopen.objectdictionary import ODArray, ODRecord, ODVariable, ObjectDictionary
+from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
 
 HERE = Path(__file__).resolve().parent
 PROFILE_EDS = {"cia406": "encoder_cia406.eds", "cia404": "pressures_cia404.eds", "cia408": "valve_cia408.eds"}

@@ -15,7 +15,7 @@ import struct
 from collections.abc import Callable
 
 from canopen import objectdictionary
-from canopen.objectdictionary import ODArray, ODRecord, ODVariable, ObjectDictionary
+from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
 from canopen.sdo import SdoAbortedError, SdoServer
 
 # CiA 301 SDO abort codes used here

@@ -14,7 +14,7 @@ from types import FrameType
 from typing import Any, TextIO
 
 from controllers.types import ValveLayout
-from drivers.bus import BusPort, open_bus
+from drivers.bus import BusPort, accept_only, open_bus
 from drivers.protocol import NodeIds, Protocol
 from plant_emulator.faults import FaultParams
 from plant_emulator.node import EmulatorNode, NodeParams
@@ -49,7 +49,14 @@ def node_params(config: cfg.RigConfig) -> NodeParams:
         idle_step_s=emulator.idle_step_s,
         start_operational=emulator.start_operational,
         faults=fault_params(emulator.faults),
+        eds={role: getattr(config.devices, role).eds for role in _ROLES if getattr(config.devices, role).eds},
+        without_sdo=frozenset(role for role in _ROLES if getattr(config.devices, role).driver == "dbc"),
+        absent=frozenset(emulator.absent),
+        device_types=dict(emulator.device_types),
     )
+
+
+_ROLES = ("encoder", "pressures", "valve_a", "valve_b")
 
 
 def build_plant(config: cfg.RigConfig) -> Plant:
@@ -62,7 +69,9 @@ def build_sensors(config: cfg.RigConfig) -> SensorModel:
 
 
 def build_node(config: cfg.RigConfig, port: BusPort) -> EmulatorNode:
-    return EmulatorNode(node_params(config), build_plant(config), build_sensors(config), port)
+    node = _node_or_config_error(node_params(config), config, port)
+    accept_only(port.bus, node.listened_ids())   # foreign ids never reach the node (kernel filters on SocketCAN)
+    return node
 
 
 def open_port(config: cfg.RigConfig, params: NodeParams) -> BusPort:
@@ -80,7 +89,8 @@ def emulate(config: cfg.RigConfig, duration_s: float | None = None, out: TextIO 
     build_plant(config).advance(config.loop.period_s, (0.0,) * params.layout.valve_count)  # compile before "ready"
     port = open_port(config, params)
     try:
-        node = EmulatorNode(params, build_plant(config), build_sensors(config), port)
+        node = _node_or_config_error(params, config, port)
+        accept_only(port.bus, node.listened_ids())
         stop = _StopOnSignals()
         with stop:
             node.start()
@@ -92,12 +102,21 @@ def emulate(config: cfg.RigConfig, duration_s: float | None = None, out: TextIO 
     return 0
 
 
+def _node_or_config_error(params: NodeParams, config: cfg.RigConfig, port: BusPort) -> EmulatorNode:
+    try:
+        return EmulatorNode(params, build_plant(config), build_sensors(config), port)
+    except ValueError as exc:
+        if "EDS" in str(exc):
+            raise ConfigError(f"devices: {exc}") from None
+        raise
+
+
 def _ready_line(config: cfg.RigConfig, params: NodeParams) -> str:
     bus = config.can.bus_kwargs()
     ids = params.node_ids
-    nodes = f"encoder={ids.encoder:#x} pressures={ids.pressures:#x} valve_a={ids.valve_a:#x}"
-    if params.layout.valve_count == 2:
-        nodes += f" valve_b={ids.valve_b:#x}"
+    nodes = " ".join(f"{role}={getattr(ids, role):#x}" for role in params.roles())
+    if params.absent:
+        nodes += f" (absent: {', '.join(sorted(params.absent))})"
     mode = f"lockstep {params.period_s * 1e3:g} ms per SYNC" if params.lockstep else "real time"
     boot = "operational" if params.start_operational else "pre-operational until NMT start"
     return (f"emulator ready on {bus.get('interface', 'default')} {bus.get('channel', '')}: "

@@ -391,7 +391,8 @@ def test_drop_rate_one_drops_every_sensor_frame(setup) -> None:
 
 def test_drop_rate_drops_about_that_share_reproducibly(setup) -> None:
     def dropped(seed: int) -> list[int]:
-        s = started(setup(faults=FaultParams(drop_rate=0.3, seed=seed)))
+        # lockstep: no SYNC is refused as stale when this machine stalls the test for 2 ms
+        s = started(setup(faults=FaultParams(drop_rate=0.3, seed=seed), lockstep=True))
         return [len(s.cycle()[1]) for _ in range(200)]
 
     first = dropped(7)

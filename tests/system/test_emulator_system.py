@@ -106,8 +106,7 @@ while time.monotonic() < limit:
         break
 event = emcy.active.get("valve_a")
 out.update(tripped_after_s=tripped_after, emcy_code=event.error_code if event else None,
-           status_safe=bool(valve.latest and valve.latest.safe_position),
-           status_fault=bool(valve.latest and valve.latest.fault), bad=port.health.frames_bad)
+           valve_state=devices.status("valve_a").state, bad=port.health.frames_bad)
 port.close()
 print(json.dumps(out), flush=True)
 """
@@ -159,11 +158,11 @@ def _run_case(popen: Callable[..., subprocess.Popen], run: Callable[..., subproc
     assert result["enabled_before"]
     assert result["forward_m"] > result["start_m"] + 0.005
     assert result["back_m"] < result["forward_m"] - 0.005
-    # Heartbeat loss: safe within its timeout (plus the loop's slack), EMCY 0x8130, status bits.
+    # Heartbeat loss: safe within its timeout (plus the loop's slack), EMCY 0x8130, 0x1029 behaviour.
     assert result["tripped_after_s"] is not None
     assert 0.3 <= result["tripped_after_s"] < 0.3 + 10 * latency_bound_s + 0.2
     assert result["emcy_code"] == 0x8130
-    assert result["status_safe"] and result["status_fault"]
+    assert result["valve_state"] == 127        # 0x1029:01 = 0: pre-operational, no more setpoints taken
 
 
 @pytest.mark.system
