@@ -382,7 +382,7 @@ def test_estop_frame_latches_the_safe_position(setup) -> None:
 
 # -- faults ------------------------------------------------------------------------------------------------
 def test_drop_rate_one_drops_every_sensor_frame(setup) -> None:
-    s = started(setup(faults=FaultParams(drop_rate=1.0)))
+    s = started(setup(faults=FaultParams(drop_rate=1.0), lockstep=True))   # lockstep: no SYNC refused as stale
     for _ in range(20):
         _, answers = s.cycle()
         assert answers == []
