@@ -27,10 +27,10 @@ from .types import Controller, CylinderParams
 COMPENSATION_MODES = ("off", "paper", "observer")
 SETTLE_RATIO = 4.0     # reference at rest: the position loop's poles this much faster than the tracking poles
 RELEASE_RATIO = 2.5    # after a breakaway: the force loop this much faster than the observer (by measurement)
-# The observer feeds a known force into the acceleration the linearising laws feed back; the
-# pressure-free law (24) has no acceleration term and no pressures, the PVA baseline no force term.
+# The observer feeds a known force into the acceleration the laws feed back (the PVA's pressure
+# feedback included); the pressure-free law (24) has neither an acceleration term nor pressures.
 _OBSERVER_LAWS = ("feedback_linearisation_5port", "feedback_linearisation_two_valve", "simplified_5port",
-                  "simplified_two_valve")
+                  "simplified_two_valve", "pid")
 
 __all__ = ["ControllerSettings", "COMPENSATION_MODES", "build_controller", "build_trajectory", "build_estimator_for",
            "CONTROLLER_NAMES", "ALIASES", "TRAJECTORY_KINDS"]
@@ -147,8 +147,8 @@ def build_controller(name: str, cylinder: CylinderParams,
     if settings.friction_compensation == "paper":
         return FrictionCompensation(law, cylinder, settings.friction, estimator=build_estimator_for(settings))
     if key not in _OBSERVER_LAWS:
-        raise ValueError(f"friction compensation 'observer' works with the linearising laws "
-                         f"({', '.join(_OBSERVER_LAWS)}), not {name!r}")
+        raise ValueError(f"friction compensation 'observer' needs a law that feeds back the measured "
+                         f"pressures ({', '.join(_OBSERVER_LAWS)}), not {name!r}")
     observer = observer_params_for(settings)
     settle = gains_from_poles(tuple(SETTLE_RATIO * complex(p) for p in settings.poles),
                               cylinder.viscous_nspm / cylinder.mass_kg)

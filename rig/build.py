@@ -8,7 +8,7 @@ from typing import Any
 from controllers.estimator import EstimatorParams, build_estimator
 from controllers.friction import FrictionCompensationParams
 from controllers.observer import ForceObserverParams, observer_bandwidth
-from controllers.pid import PidParams
+from controllers.pid import PidParams, pid_bandwidth
 from controllers.registry import ControllerSettings, build_controller, build_trajectory
 from controllers.types import Controller, CylinderParams, Trajectory, ValveLayout
 from plant_emulator.friction import FrictionParams
@@ -96,13 +96,20 @@ def controller(config: cfg.RigConfig) -> Controller:
         eta=c.eta,
         q=c.q,
         pb_set_pa=c.pb_set_pa,
-        pid=PidParams(**c.pid.model_dump()),
+        pid=pid_params(config),
         estimator=estimator_params(config),
     )
     try:
         return build_controller(c.name, cylinder_params(config.plant), settings)
     except ValueError as exc:
         raise ConfigError(f"controller.name: {exc}") from None
+
+
+def pid_params(config: cfg.RigConfig) -> PidParams:
+    """controller.pid.*: null gains are derived in the controller, a null bandwidth from the poles."""
+    pid = config.controller.pid.model_dump()
+    pid["bandwidth_rad_s"] = pid["bandwidth_rad_s"] or pid_bandwidth(tuple(config.controller.poles))
+    return PidParams(**pid)
 
 
 def observer_params(config: cfg.RigConfig) -> ForceObserverParams:

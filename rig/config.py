@@ -250,14 +250,17 @@ class Emulator(_Section):
 
 
 class Pid(_Section):
-    """PID/PVA baseline gains in spool metres per unit (defaults tuned on the paper's cosine)."""
+    """PID/PVA baseline gains in spool metres per unit; null = derived from the plant and the poles."""
 
-    kp: float = Field(0.006, ge=0, le=1e3)         # m of spool per m of error
-    ki: float = Field(0.005, ge=0, le=1e3)
-    kd: float = Field(1.0e-3, ge=0, le=1e3)
-    kv: float = Field(4.5e-4, ge=0, le=1e3)        # velocity feed-forward
-    ka: float = Field(0.0, ge=0, le=1e3)           # acceleration feed-forward
+    kp: float | None = Field(None, ge=0, le=1e3)   # m of spool per m of error
+    ki: float | None = Field(None, ge=0, le=1e3)
+    kd: float | None = Field(None, ge=0, le=1e3)   # velocity error
+    kdd: float | None = Field(None, ge=0, le=1e3)  # acceleration error (from the pressures)
+    kv: float | None = Field(None, ge=0, le=1e3)   # velocity feed-forward
+    ka: float | None = Field(None, ge=0, le=1e3)   # acceleration feed-forward
+    kw: float | None = Field(None, ge=0, le=1e3)   # feed-forward on omega (jerk + Kf/M acceleration)
     integral_limit_m: float = Field(3.0e-4, ge=0, le=0.05)
+    bandwidth_rad_s: float | None = Field(None, gt=0, le=1e4)   # null: PID_BANDWIDTH_RATIO x the fastest pole
 
 
 class Estimator(_Section):

@@ -156,7 +156,7 @@ def test_nan_state_closes_the_valve_instead_of_opening_it():
 
 def test_pva_terms_and_anti_windup():
     c = CylinderParams()
-    p = PidParams(kp=0.01, ki=0.1, kd=1e-3, kv=4e-4, ka=2e-5, integral_limit_m=2e-4)
+    p = PidParams(kp=0.01, ki=0.1, kd=1e-3, kdd=0.0, kv=4e-4, ka=2e-5, kw=0.0, integral_limit_m=2e-4)
     law = PvaController(c, p)
     ref = Reference(0.1, 0.2, 0.5, 0.0)
     state = State(0.099, 0.19, 3e5, 3e5)
