@@ -66,7 +66,8 @@ def test_each_refused_option_is_one_warning_and_the_process_goes_on():
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE")
 def test_granted_options_are_undone_by_release():
     policy, cpus = os.sched_getscheduler(0), os.sched_getaffinity(0)
-    report = apply_realtime(realtime_request(realtime(), "loop"))
+    # Not mlockall: faulting in all of pytest's mappings would hold a CPU at SCHED_FIFO for seconds.
+    report = apply_realtime(realtime_request(realtime("lock_memory=false"), "loop"))
     try:
         assert report.sched_fifo and os.sched_getscheduler(0) == os.SCHED_FIFO
         if len(cpus) > 1:
