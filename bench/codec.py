@@ -1,6 +1,6 @@
 """Cost per frame of the CAN codecs, bus load per rig layout, and SYNC timing jitter.
 
-Run: .venv/bin/python bench/codec.py [--quick]
+Run: .venv/bin/python -m bench.codec [--quick]
 
 Prints three tables measured in this run:
 1. encode/decode cost per frame: cantools (cached message objects) vs the codecs
@@ -22,19 +22,14 @@ import threading
 import time
 from collections.abc import Callable
 from itertools import pairwise
-from pathlib import Path
 
-# Run as a script, bench/ itself is sys.path[0]; its bench/log_writer.py would shadow the stdlib.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import can
 
-import can  # noqa: E402
-
-from controllers.types import ValveLayout  # noqa: E402
-from drivers.device_side import DeviceSide  # noqa: E402
-from drivers.devices import Encoder, PressureSensors, SyncProducer, ValveAmplifier  # noqa: E402
-from drivers.protocol import Protocol, frame_bits_worst_case, layout_bus_load  # noqa: E402
-from drivers.router import FrameRouter  # noqa: E402
+from controllers.types import ValveLayout
+from drivers.device_side import DeviceSide
+from drivers.devices import Encoder, PressureSensors, SyncProducer, ValveAmplifier
+from drivers.protocol import CanProtocol, frame_bits_worst_case, layout_bus_load
+from drivers.router import FrameRouter
 
 BATCH = 20
 
@@ -54,7 +49,7 @@ def per_call_ns(fn: Callable[[], object], batches: int) -> tuple[float, float]:
     return statistics.median(samples), samples[min(len(samples) - 1, int(0.99 * len(samples)))]
 
 
-def codec_table(protocol: Protocol, batches: int) -> None:
+def codec_table(protocol: CanProtocol, batches: int) -> None:
     side = DeviceSide(protocol)
     frames = {
         "SYNC": protocol.message("SYNC", 17),
@@ -91,9 +86,9 @@ def codec_table(protocol: Protocol, batches: int) -> None:
           "device handler building its frozen Measurement.\n")
 
 
-def bus_load_table(protocol: Protocol) -> None:
+def bus_load_table(protocol: CanProtocol) -> None:
     period = 1e-3
-    every_sync = Protocol(sync_dividers={"ValveA_Status": 1, "ValveB_Status": 1})
+    every_sync = CanProtocol(sync_dividers={"ValveA_Status": 1, "ValveB_Status": 1})
     print(f"Table 2. Worst-case bus load at {protocol.bitrate // 1000} kbit/s, loop at {1 / period:.0f} Hz "
           "(11-bit ids, worst-case stuffing)")
     header = f"{'layout':<16} {'frames/cycle':>12} {'bits/cycle':>10} {'load (DBC)':>10} {'load, valve status every SYNC':>30}"
@@ -134,7 +129,7 @@ def _burn_cpu(stop: threading.Event) -> None:
             x += i
 
 
-def sync_jitter_table(protocol: Protocol, seconds: float) -> None:
+def sync_jitter_table(protocol: CanProtocol, seconds: float) -> None:
     period = 1e-3
     n = int(seconds / period)
     print(f"Table 3. SYNC period on the virtual bus, nominal {period * 1e6:.0f} us, {n} periods each "
@@ -195,7 +190,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
     args = parser.parse_args()
-    protocol = Protocol()
+    protocol = CanProtocol()
     print(f"python {sys.version.split()[0]}, python-can {can.__version__}, {os.cpu_count()} cores\n")
     codec_table(protocol, batches=200 if args.quick else 2000)
     bus_load_table(protocol)

@@ -7,7 +7,7 @@ off, paper (Section 6), observer (lumped), observer (coulomb). Cells: max |error
 after the move to the end of the hold, and the number of velocity sign changes
 during the hold beyond the encoder's noise), "trip" when the run tripped.
 
-    .venv/bin/python bench/control.py [--rows cosine|hold|all] [--timing]
+    .venv/bin/python -m bench.control [--rows cosine|hold|all] [--timing]
 """
 
 from __future__ import annotations
@@ -15,18 +15,17 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from rig.config import load_config  # noqa: E402
-from rig.simulate import records_to_columns, simulate  # noqa: E402
+from rig.config import load_config
+from rig.outcome import records_to_columns
+from rig.simulate import simulate
 
 CONFIG = ROOT / "configs" / "emulator-udp.yaml"
 MODELLED = ["simulate.sensors=modelled", "logging.enabled=false"]

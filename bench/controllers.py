@@ -1,21 +1,17 @@
 """Microbenchmark: controller update() and estimator update() cost (median, p99 per call).
 
-Run: .venv/bin/python bench/controllers.py
+Run: .venv/bin/python -m bench.controllers
 """
 
 from __future__ import annotations
 
 import dataclasses
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from controllers.estimator import EstimatorParams, build_estimator  # noqa: E402
-from controllers.registry import ControllerSettings, build_controller, build_trajectory  # noqa: E402
-from controllers.types import CylinderParams, State, ValveLayout  # noqa: E402
+from controllers.estimator import EstimatorParams, build_estimator
+from controllers.registry import ControllerSettings, build_controller, build_trajectory
+from controllers.types import CylinderParams, State, ValveLayout
 
 CALLS, BATCH = 20000, 20
 

@@ -1,9 +1,9 @@
 """The plant emulator as a process: CPU use at 1 kHz, SYNC-to-sensor latency, lockstep speed.
 
 Run (root; udp_multicast inside a private network namespace made here):
-    .venv/bin/python bench/emulator.py [--seconds 10]
+    .venv/bin/python -m bench.emulator [--seconds 10]
 Over SocketCAN vcan0 inside User-mode Linux (slow guest: loose figures):
-    ../shared/tools/uml-vcan/run -- .venv/bin/python bench/emulator.py --transport vcan --seconds 5
+    ../shared/tools/uml-vcan/run -- .venv/bin/python -m bench.emulator --transport vcan --seconds 5
 
 `rig emulate` and a client run as separate processes. The client is the rig's
 side (drivers' SyncProducer, ValveAmplifier, Encoder, ...): NMT start, its
@@ -20,27 +20,23 @@ import argparse
 import json
 import os
 import subprocess
-import sys
 from contextlib import ExitStack
 from pathlib import Path
 
-# Run as a script, bench/ itself is sys.path[0]; its bench/logging.py would shadow the stdlib.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from tests.system.netns import UDP_CAN_SETTINGS, network_namespace  # noqa: E402
+from tests.system.netns import UDP_CAN_SETTINGS, network_namespace
 
 CLIENT = r"""
 import json, os, statistics, sys, time
 from controllers.types import ValveLayout
 from drivers import (BusPort, Encoder, FrameRouter, HeartbeatProducer, NmtMaster, NmtState, PressureSensors,
-                     Protocol, SyncProducer, ValveAmplifier, open_bus)
+                     CanProtocol, SyncProducer, ValveAmplifier, open_bus)
 settings, seconds, lockstep, pid = json.loads(sys.argv[1]), float(sys.argv[2]), sys.argv[3] == "1", int(sys.argv[4])
 period = 1e-3
 
 
-protocol = Protocol()
+protocol = CanProtocol()
 port = BusPort(open_bus(settings), own_ids=protocol.rig_tx_ids(ValveLayout.FIVE_PORT))
 router = FrameRouter(protocol, port.health)
 encoder, pressures, valve = Encoder(protocol), PressureSensors(protocol), ValveAmplifier(protocol, port, 0)

@@ -1,36 +1,27 @@
-"""Run-log costs, measured in one run: `python bench/log_writer.py [--seconds 10]`.
+"""Run-log costs, measured in one run: `.venv/bin/python -m bench.log_writer [--seconds 10]`.
 
 1. In-loop cost of write_cycle at 1 kHz (paced to absolute deadlines, 5 CAN
    frames a cycle) for the in-process writer at several chunk sizes and for the
    separate-process writer: median, p99, max, stalls over 0.5 ms, MB/minute.
 2. Simulation: 2000 cycles as fast as possible, open to close, per writer.
 3. 60 s at 1 kHz: read_run time, conversion to .rrd time.
-4. LiveView.log_cycle cost at 1 kHz while its thread sends columns.
+4. LiveView.write_cycle cost at 1 kHz while its thread sends columns.
 """
 
 from __future__ import annotations
 
-import os
+import argparse
+import math
 import sys
+import tempfile
+import time
+from pathlib import Path
 
-# This file is named logging.py: drop its folder from the path so that the
-# standard library's `logging` (which rerun imports) is not shadowed by it.
-_HERE = os.path.dirname(os.path.realpath(__file__))
-sys.path = [p for p in sys.path if p and os.path.realpath(p) != _HERE]
+import numpy as np
 
-import argparse  # noqa: E402
-import math  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from logs.reader import read_run  # noqa: E402
-from logs.record import CanFrame, CycleRecord  # noqa: E402
-from logs.writer import InProcessLogWriter, LogWriter  # noqa: E402
+from logs.reader import read_run
+from logs.record import CanFrame, CycleRecord
+from logs.writer import InProcessLogWriter, LogWriter
 
 STALL_S = 0.5e-3
 PERIOD_S = 1e-3
@@ -128,7 +119,7 @@ def bench_live(seconds: float, tmp: Path) -> np.ndarray:
     deadline = time.monotonic()
     for i in range(n):
         start = time.perf_counter()
-        view.log_cycle(records[i])
+        view.write_cycle(records[i])
         costs[i] = time.perf_counter() - start
         deadline += PERIOD_S
         pause = deadline - time.monotonic()
@@ -176,7 +167,7 @@ def main() -> int:
         print(f"{'to .rrd (read + convert + save)':34s} {convert:8.3f} s  (budget 3 s)")
 
         costs = bench_live(min(args.seconds, 5.0), tmp)
-        print("\nLiveView.log_cycle at 1 kHz, thread sending every 100 ms (us)")
+        print("\nLiveView.write_cycle at 1 kHz, thread sending every 100 ms (us)")
         print(f"{'':34s} {'median':>8s} {'p99':>8s} {'max':>9s} {'>0.5ms':>7s}")
         print(f"{'LiveView -> .rrd sink':34s} {_percentiles(costs)}")
     return 0

@@ -6,7 +6,7 @@ fresh `rig emulate` (udp_multicast; pinned to CPU 0, the loop to CPU 1), at 1 kH
 and 2 kHz (and 2 kHz with a shorter sensor wait), with SCHED_FIFO, pinning, mlockall and the GC frozen where granted.
 Prints lateness median / p99 / p99.9 of both, their ratios, and compute time.
 
-    .venv/bin/python bench/loop.py [--seconds 12] [--pairs 6] [--no-rt]
+    .venv/bin/python -m bench.loop [--seconds 12] [--pairs 6] [--no-rt]
 """
 
 from __future__ import annotations
@@ -18,12 +18,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-HERE = os.path.dirname(os.path.realpath(__file__))
-sys.path = [p for p in sys.path if os.path.realpath(p or ".") != HERE]
-ROOT = Path(HERE).parent
-sys.path.insert(0, str(ROOT))
+ROOT = Path(__file__).resolve().parents[1]
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 CONFIG = ROOT / "configs" / "emulator-udp.yaml"
 
@@ -150,11 +147,10 @@ def main() -> None:
     if args.inner:
         inner(args.seconds, args.pairs, not args.no_rt)
         return
-    sys.path.insert(0, str(ROOT))
     from tests.system.netns import network_namespace
 
     with network_namespace("rigbench") as ns:
-        argv = [sys.executable, str(Path(__file__).resolve()), "--inner", "--seconds", str(args.seconds),
+        argv = [sys.executable, "-m", "bench.loop", "--inner", "--seconds", str(args.seconds),
                 "--pairs", str(args.pairs)]
         argv += ["--no-rt"] if args.no_rt else []
         done = ns.run(argv, timeout=30 * args.seconds + 120, capture_output=True, text=True, cwd=ROOT)

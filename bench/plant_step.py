@@ -1,6 +1,6 @@
 """Plant integrator: substeps per 1 ms vs cost per advance(1 ms) vs accuracy against a tight reference.
 
-Run: .venv/bin/python bench/plant_step.py [--quick]
+Run: .venv/bin/python -m bench.plant_step [--quick]
 
 Cases (all from the paper's initial state, 1 ms sample-and-hold, 2 s, Fs = 45 N, Fc = 20 N):
 - open-loop: spool step then sine; sticks at the start, slides into the +l/2 stop, holds,
@@ -14,24 +14,18 @@ The reference is scipy LSODA at rtol 1e-10 with terminal events (tests/plant_emu
 from __future__ import annotations
 
 import math
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "plant_emulator"))
+import numpy as np
 
-import numpy as np  # noqa: E402
-from plant_reference import ReferencePlant  # noqa: E402
-
-from plant_emulator import (  # noqa: E402
+from plant_emulator import (
     FrictionParams,
     Plant,
     PlantParams,
-    integrator,  # noqa: E402
+    integrator,
     paper_initial_state,
 )
+from tests.plant_emulator.plant_reference import ReferencePlant
 
 DT = 1e-3
 STEPS = 2000

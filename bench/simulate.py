@@ -6,30 +6,25 @@ friction compensation — the max position difference against the same loop with
 the plant replaced by a tight scipy LSODA reference (rtol 1e-10, hybrid modes by
 events), so speed is never bought with accuracy.
 
-    .venv/bin/python bench/simulate.py [--runs 7]
+    .venv/bin/python -m bench.simulate [--runs 7]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "plant_emulator"))
 
-import numpy as np  # noqa: E402
-from plant_reference import ReferencePlant  # noqa: E402
+import numpy as np
 
-from rig import build  # noqa: E402
-from rig.clock import SimulatedClock  # noqa: E402
-from rig.config import load_config  # noqa: E402
-from rig.loop import RigLoop  # noqa: E402
-from rig.safety import SafetySupervisor  # noqa: E402
-from rig.sim_io import SimulatedRig  # noqa: E402
-from rig.simulate import estimation_for, simulate  # noqa: E402
+from rig import build
+from rig.clock import SimulatedClock
+from rig.config import load_config
+from rig.sim_io import SimulatedRig
+from rig.simulate import simulate
+from tests.plant_emulator.plant_reference import ReferencePlant
 
 CASES = [
     ("(16) no friction", [], True),
@@ -60,10 +55,7 @@ def reference_positions(overrides: list[str]) -> np.ndarray:
     config = load_config(ROOT / "configs" / "paper.yaml", overrides)
     true = config.true_plant()
     plant = _ReferenceAdapter(build.plant_params(true), build.initial_state(true), rtol=1e-10)
-    trajectory = build.trajectory(config)
-    loop = RigLoop(SimulatedRig(plant), SimulatedClock(), build.controller(config), trajectory,
-                   estimation_for(config), SafetySupervisor(build.safety_limits(config)),
-                   build.loop_settings(config, trajectory))
+    loop = build.rig_loop(config, SimulatedRig(plant), SimulatedClock())
     return np.array([r.true_position_m for r in loop.run().records])
 
 

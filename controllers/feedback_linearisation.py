@@ -132,10 +132,9 @@ class _Linearising:
         self._c = (cylinder.heat_ratio * cylinder.gas_constant * cylinder.temperature_k
                    * cylinder.discharge_coefficient * cylinder.sonic_coefficient)
         self._f_const = params.f_mean * cylinder.supply_pa / self._sqrt_t
-        self.requested_spool_m: tuple[float, ...] = (0.0,) * layout.valve_count
 
     def reset(self) -> None:
-        self.requested_spool_m = (0.0,) * self.layout.valve_count
+        """The law keeps no state between cycles."""
 
     def _virtual_input(self, x1: float, x2: float, x3: float, x4: float, ref: Reference,
                        friction: float = 0.0) -> float:
@@ -176,8 +175,7 @@ class FeedbackLinearisation5Port(_Linearising):
         branch = 1.0 if numerator >= 0.0 else -1.0
         psi = self._psi(x3, x4, la, lb, branch)
         u = numerator / (psi if psi > self._psi_floor else self._psi_floor)
-        self.requested_spool_m = (u,)
-        return Command((saturate(u, self._umax),))
+        return Command((saturate(u, self._umax),), requested_m=(u,))
 
 
 class Simplified5Port(FeedbackLinearisation5Port):
@@ -225,8 +223,7 @@ class FeedbackLinearisationTwoValve(_Linearising):
                        + self._virtual_input(x1, x2, x3, x4, reference, state.friction_n))
         ga = self._gain_a(x3, la, 1.0 if numerator_a >= 0.0 else -1.0)
         u1 = self._mass * numerator_a / (self._aa * (ga if ga > self._ga_floor else self._ga_floor))
-        self.requested_spool_m = (u1, u2)
-        return Command((saturate(u1, umax), u2_sent))
+        return Command((saturate(u1, umax), u2_sent), requested_m=(u1, u2))
 
 
 class SimplifiedTwoValve(FeedbackLinearisationTwoValve):

@@ -90,7 +90,6 @@ class FrictionCompensation:
             self.estimator.reset()
         self._rest_since: float | None = None
         self._rest_position = 0.0
-        self.requested_spool_m: tuple[float, ...] = (0.0,) * self.layout.valve_count
 
     def _stuck(self, t: float, x1: float, x2: float) -> bool:
         p = self.params
@@ -135,9 +134,7 @@ class FrictionCompensation:
             if direction != 0.0:
                 opening = direction * self._umax
                 spool = (opening,) if self.layout is ValveLayout.FIVE_PORT else (opening, -opening)
-                self.requested_spool_m = spool
                 return Command(spool, breakaway=True, correction=1.0)
         factor = self.multiplier(state, e1, measured_acceleration)
-        requested = getattr(self.inner, "requested_spool_m", command.spool_m)
-        self.requested_spool_m = tuple(u * factor for u in requested)
-        return Command(tuple(saturate(u, self._umax) for u in self.requested_spool_m), correction=factor)
+        requested = tuple(u * factor for u in command.requested_spool_m)
+        return Command(tuple(saturate(u, self._umax) for u in requested), correction=factor, requested_m=requested)

@@ -103,7 +103,6 @@ class PvaController:
         self._integral = 0.0  # ki int(e) dt, in spool metres
         self._t_last: float | None = None
         self._last_output = 0.0
-        self.requested_spool_m: tuple[float, ...] = (0.0,) * self.layout.valve_count
 
     def gains(self, x1: float, x3: float = math.nan, x4: float = math.nan) -> tuple[float, ...]:
         """(kp, ki, kd, kdd, kv, ka, kw) at position x1 (given gains override the derived ones)."""
@@ -143,10 +142,8 @@ class PvaController:
         sent = saturate(u, self._umax)
         self._last_output = sent
         if self.layout is ValveLayout.FIVE_PORT:
-            self.requested_spool_m = (u,)
-            return Command((sent,))
-        self.requested_spool_m = (u, -u)
-        return Command((sent, -sent))
+            return Command((sent,), requested_m=(u,))
+        return Command((sent, -sent), requested_m=(u, -u))
 
     def _acceleration(self, state: State) -> float:
         force = self._aa * state.x3 - self._ab * state.x4

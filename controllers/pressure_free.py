@@ -72,14 +72,12 @@ class PressureFree5Port:
         self._c2 = self.coefficients.k_hat_2
         self._c3 = self.coefficients.k_hat_3
         self._umax = cylinder.max_spool_m
-        self.requested_spool_m: tuple[float, ...] = (0.0,)
 
     def reset(self) -> None:
-        self.requested_spool_m = (0.0,)
+        """The law keeps no state between cycles."""
 
     def update(self, t: float, state: State, reference: Reference) -> Command:
         x1, x2 = state.x1, state.x2
         v = reference.omega - self._k1 * (x1 - reference.theta1) - self._k2 * (x2 - reference.theta2)
         u = self._c1 * x2 + (self._c2 - self._c3 * x1 * x1) * v
-        self.requested_spool_m = (u,)
-        return Command((saturate(u, self._umax),))
+        return Command((saturate(u, self._umax),), requested_m=(u,))

@@ -48,12 +48,20 @@ class Command:
     """Spool position setpoint(s) [m]: one for a 5-port valve, (A, B) for two 3-port valves.
 
     breakaway: the friction compensation holds the valve fully open (piston stuck);
-    correction: the multiplier (1 + kappa a_er e1 / x1max) applied to the law's output.
+    correction: the multiplier (1 + kappa a_er e1 / x1max) applied to the law's output;
+    requested_m: the law's output before saturation (None: nothing was clipped, it is spool_m).
+    The loop logs the requested command next to the one sent, so saturation shows in the log.
     """
 
     spool_m: tuple[float, ...]
     breakaway: bool = False
     correction: float = 1.0
+    requested_m: tuple[float, ...] | None = None
+
+    @property
+    def requested_spool_m(self) -> tuple[float, ...]:
+        """The unsaturated command (spool_m when the law clipped nothing)."""
+        return self.spool_m if self.requested_m is None else self.requested_m
 
 
 class Controller(Protocol):

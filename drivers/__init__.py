@@ -20,13 +20,13 @@ from drivers.devices import (
 )
 from drivers.health import BusHealth
 from drivers.protocol import (
+    CanProtocol,
     ControlWord,
     EStopReason,
     FrameIds,
     NmtCommand,
     NmtState,
     NodeIds,
-    Protocol,
     StatusWord,
     bus_load,
     frame_bits_worst_case,
@@ -38,6 +38,6 @@ __all__ = [
     "BusHealth", "BusOpenError", "BusPort", "ControlWord", "DeviceSide", "EStopListener", "EStopReason",
     "EmcyMonitor", "Encoder", "EncoderMeasurement", "FrameIds", "FrameRouter", "FrameSink", "HeartbeatMonitor",
     "HeartbeatProducer", "Measurement", "NmtCommand", "NmtMaster", "NmtState", "NodeIds", "PressureMeasurement",
-    "PressureSensors", "Protocol", "StatusWord", "SyncProducer", "ValveAmplifier", "ValveStatusMeasurement",
+    "PressureSensors", "CanProtocol", "StatusWord", "SyncProducer", "ValveAmplifier", "ValveStatusMeasurement",
     "bus_load", "frame_bits_worst_case", "layout_bus_load", "open_bus", "send_estop",
 ]

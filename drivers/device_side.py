@@ -1,6 +1,6 @@
 """The devices' side of the protocol, for the plant emulator that impersonates them.
 
-Same Protocol, same generated codecs as the rig side: there is no second layout.
+Same CanProtocol, same generated codecs as the rig side: there is no second layout.
 Encoders return ready can.Message objects; parse() turns the rig's frames
 (SYNC, setpoints, NMT, the rig's heartbeat, e-stop) into small typed records.
 """
@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import can
 
-from drivers.protocol import ControlWord, NmtCommand, NmtState, Protocol
+from drivers.protocol import CanProtocol, ControlWord, NmtCommand, NmtState
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,7 +65,7 @@ RigFrame = SyncFrame | SetpointFrame | NmtFrame | HeartbeatFrame | EStopFrame
 class DeviceSide:
     """Frames the devices send, and the rig's frames as the devices read them."""
 
-    def __init__(self, protocol: Protocol) -> None:
+    def __init__(self, protocol: CanProtocol) -> None:
         self.protocol = protocol
         ids = protocol.ids
         self.encoder_resolution_m = protocol.encoder_resolution_m

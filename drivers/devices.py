@@ -12,16 +12,17 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import can
 
 from drivers.bus import FrameSink
 from drivers.codec import Values
 from drivers.protocol import (
+    CanProtocol,
     ControlWord,
     NmtCommand,
     NmtState,
-    Protocol,
     StatusWord,
     next_sync_counter,
 )
@@ -70,12 +71,18 @@ class ValveStatusMeasurement(Measurement):
         return bool(self.status & StatusWord.SAFE_POSITION)
 
 
-class _SensorDevice:
-    """Keeps the latest measurement; `fresh(c)` tells whether it answers SYNC c."""
+M = TypeVar("M", bound=Measurement)
 
-    latest: Measurement | None
 
-    def read(self) -> Measurement | None:
+class _SyncAnswers(Generic[M]):
+    """The latest measurement a device's TPDO carried (its answer to SYNC); `fresh(c)`: it answers SYNC c.
+
+    Sensors and the valve amplifiers (their status and actual spool) share it.
+    """
+
+    latest: M | None
+
+    def read(self) -> M | None:
         return self.latest
 
     def fresh(self, sync_counter: int) -> bool:
@@ -83,13 +90,11 @@ class _SensorDevice:
         return latest is not None and latest.sync_counter == sync_counter
 
 
-class Encoder(_SensorDevice):
+class Encoder(_SyncAnswers[EncoderMeasurement]):
     """Position = direction * counts * resolution - zero_offset (the reading at x1 = 0)."""
 
-    latest: EncoderMeasurement | None
-
     def __init__(
-        self, protocol: Protocol, resolution_m: float | None = None,
+        self, protocol: CanProtocol, resolution_m: float | None = None,
         zero_offset_m: float = 0.0, direction: int = 1,
     ) -> None:
         if direction not in (1, -1):
@@ -116,10 +121,8 @@ class Encoder(_SensorDevice):
         self.latest = EncoderMeasurement(msg.timestamp, int(values[self._i_counter]), self.counts_to_m(counts), counts)
 
 
-class PressureSensors(_SensorDevice):
-    latest: PressureMeasurement | None
-
-    def __init__(self, protocol: Protocol) -> None:
+class PressureSensors(_SyncAnswers[PressureMeasurement]):
+    def __init__(self, protocol: CanProtocol) -> None:
         self.frame_id = protocol.ids.pressures
         codec = protocol.codec("Pressures")
         self._indices = tuple(codec.index(n) for n in ("PressureA", "PressureB", "PressureSupply", "SyncCounter"))
@@ -133,7 +136,7 @@ class PressureSensors(_SensorDevice):
         self.latest = PressureMeasurement(msg.timestamp, int(values[c]), float(values[a]), float(values[b]), float(values[s]))
 
 
-class ValveAmplifier(_SensorDevice):
+class ValveAmplifier(_SyncAnswers[ValveStatusMeasurement]):
     """One valve amplifier: setpoints out (RPDO), status and actual spool in (TPDO).
 
     setpoint_frame never raises: a setpoint outside the DBC's range is clamped to
@@ -141,9 +144,7 @@ class ValveAmplifier(_SensorDevice):
     send_setpoint hands that frame to the sink given at construction (None: build frames only).
     """
 
-    latest: ValveStatusMeasurement | None
-
-    def __init__(self, protocol: Protocol, sink: FrameSink | None = None, valve_index: int = 0) -> None:
+    def __init__(self, protocol: CanProtocol, sink: FrameSink | None = None, valve_index: int = 0) -> None:
         if valve_index not in (0, 1):
             raise ValueError(f"valve index must be 0 (valve A) or 1 (valve B), not {valve_index!r}")
         self.valve_index = valve_index
@@ -205,7 +206,7 @@ class ValveAmplifier(_SensorDevice):
 class SyncProducer:
     """SYNC with the CiA 301 counter (1..240). The loop calls send() at the start of each cycle."""
 
-    def __init__(self, protocol: Protocol, sink: FrameSink) -> None:
+    def __init__(self, protocol: CanProtocol, sink: FrameSink) -> None:
         self._sink = sink
         self._id = protocol.ids.sync
         protocol.require_signals("SYNC", ("Counter",))
@@ -233,7 +234,7 @@ class SyncProducer:
 class NmtMaster:
     """NMT commands; node 0 addresses every node."""
 
-    def __init__(self, protocol: Protocol, sink: FrameSink) -> None:
+    def __init__(self, protocol: CanProtocol, sink: FrameSink) -> None:
         self._sink = sink
         self._id = protocol.ids.nmt
         self._node_ids = protocol.node_ids
@@ -264,7 +265,7 @@ class HeartbeatProducer:
     """This node's heartbeat; tick() from the loop sends it when its period (DBC) is due."""
 
     def __init__(
-        self, protocol: Protocol, sink: FrameSink, role: str = "rig",
+        self, protocol: CanProtocol, sink: FrameSink, role: str = "rig",
         period_s: float | None = None, clock: Clock = time.monotonic,
     ) -> None:
         self._sink = sink
@@ -316,7 +317,7 @@ class HeartbeatMonitor:
     """
 
     def __init__(
-        self, protocol: Protocol, timeouts_s: Mapping[str, float], clock: Clock = time.monotonic,
+        self, protocol: CanProtocol, timeouts_s: Mapping[str, float], clock: Clock = time.monotonic,
         require_operational: bool = False,
     ) -> None:
         self._clock = clock
@@ -404,7 +405,7 @@ class EmcyEvent:
 class EmcyMonitor:
     """Collects EMCY frames; `active` holds each node's latest error (cleared by an error reset)."""
 
-    def __init__(self, protocol: Protocol, roles: Iterable[str], history: int = 64) -> None:
+    def __init__(self, protocol: CanProtocol, roles: Iterable[str], history: int = 64) -> None:
         self._role_of_id = {protocol.ids.emcy[role]: role for role in roles}
         self._node_ids = {role: getattr(protocol.node_ids, role) for role in roles}
         codec = protocol.codec("EMCY_Encoder")
@@ -443,7 +444,7 @@ class EStopEvent:
 class EStopListener:
     """Latches the first e-stop frame heard until reset()."""
 
-    def __init__(self, protocol: Protocol) -> None:
+    def __init__(self, protocol: CanProtocol) -> None:
         self._id = protocol.ids.estop
         protocol.require_signals("EStop", ("SourceNode", "Reason"))
         self.event: EStopEvent | None = None
@@ -465,6 +466,6 @@ class EStopListener:
         self.event = None
 
 
-def send_estop(protocol: Protocol, sink: FrameSink, source_node: int, reason: int) -> None:
+def send_estop(protocol: CanProtocol, sink: FrameSink, source_node: int, reason: int) -> None:
     """Broadcast an e-stop (any node may)."""
     sink(protocol.message("EStop", source_node, int(reason)))

@@ -2,7 +2,7 @@
 
 drivers/rig.dbc is the single source of truth for layouts, scaling, ranges and
 cycle times. It is written for the default node ids (its NodeId node
-attributes); `Protocol` moves every node-addressed frame (EMCY, PDOs,
+attributes); `CanProtocol` moves every node-addressed frame (EMCY, PDOs,
 heartbeat: CANopen function code + node id) onto the node ids a rig configures.
 """
 
@@ -120,7 +120,7 @@ class ScheduledFrame:
     per_cycle: float      # frames per loop cycle (1/N for every Nth SYNC)
 
 
-class Protocol:
+class CanProtocol:
     """The DBC with codecs and ids for one node-id assignment.
 
     sync_dividers overrides the DBC's TransmissionType (send on every Nth SYNC)
@@ -331,6 +331,6 @@ def bus_load(frames_per_cycle: Iterable[tuple[int, float]], bitrate: float, peri
     return bits / (bitrate * period)
 
 
-def layout_bus_load(protocol: Protocol, layout: ValveLayout, period_s: float, bitrate: float | None = None) -> float:
+def layout_bus_load(protocol: CanProtocol, layout: ValveLayout, period_s: float, bitrate: float | None = None) -> float:
     frames = protocol.cycle_frames(layout, period_s)
     return bus_load(((f.data_bytes, f.per_cycle) for f in frames), bitrate or protocol.bitrate, period_s)

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Mapping
-from typing import Protocol as TypingProtocol
+from typing import Protocol
 
 import can
 
 from drivers.bus import BusPort
 from drivers.codec import MessageCodec, Values
 from drivers.health import BusHealth
-from drivers.protocol import Protocol
+from drivers.protocol import CanProtocol
 
 Handler = Callable[[Values, can.Message], None]
 
 
-class Device(TypingProtocol):
+class Device(Protocol):
     """Anything that takes decoded frames: maps frame id -> handler."""
 
     def subscriptions(self) -> Mapping[int, Handler]: ...
@@ -31,7 +31,7 @@ class FrameRouter:
     `tap`, when set, sees every received frame first (the raw-frame log).
     """
 
-    def __init__(self, protocol: Protocol, health: BusHealth | None = None) -> None:
+    def __init__(self, protocol: CanProtocol, health: BusHealth | None = None) -> None:
         self.protocol = protocol
         self.health = health if health is not None else BusHealth()
         self.tap: Callable[[can.Message], None] | None = None

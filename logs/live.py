@@ -1,6 +1,6 @@
-"""Live view for `rig run --rerun`: the loop appends, a thread sends columns.
+"""Live view for `rig run --rerun`: a sink (`logs.sink.Sink`) the loop appends to, a thread sends columns.
 
-`log_cycle` only appends a tuple of the record's plotted fields to a list (a
+`write_cycle` only appends a tuple of the record's plotted fields to a list (a
 few hundred nanoseconds); a daemon thread swaps the list out every ~100 ms and
 sends each series with rr.send_columns, so the Rerun SDK's cost stays out of
 the loop's cycle. The viewer (spawned here, or one already running) binds
@@ -14,11 +14,12 @@ import socket
 import subprocess
 import threading
 import time
+from collections.abc import Sequence
 
 import numpy as np
 import rerun as rr
 
-from logs.record import CycleRecord, Event
+from logs.record import CanFrame, CycleRecord, Event, LoopStats
 from logs.rerun_convert import (
     _LEVEL_TEXT,
     APPLICATION_ID,
@@ -82,11 +83,19 @@ class LiveView:
         self._thread = threading.Thread(target=self._run, name="rerun-live", daemon=True)
         self._thread.start()
 
-    def log_cycle(self, record: CycleRecord) -> None:
+    # -- logs.sink.Sink: the loop's calls only append (the thread sends)
+    @property
+    def failed(self) -> str | None:
+        return None   # a viewer gone away costs the view, never the run
+
+    def write_cycle(self, record: CycleRecord, frames: Sequence[CanFrame] = ()) -> None:
         self._rows.append(self._values(record))
 
-    def log_event(self, event: Event) -> None:
+    def write_event(self, event: Event) -> None:
         self._events.append(event)
+
+    def write_stats(self, stats: LoopStats) -> None:
+        pass   # the plotted series carry what the statistics summarise
 
     def _run(self) -> None:
         while not self._stop.wait(self._period):

@@ -24,7 +24,7 @@ CONFIG_ATTACHMENT = "config.yaml"
 CALIBRATION_ATTACHMENT = "calibration.json"
 
 # Small chunks: a killed writer loses at most the chunk in progress, and the
-# writer process's chunk-close stall stays short (bench/logging.py measures).
+# writer process's chunk-close stall stays short (bench/log_writer.py measures).
 DEFAULT_CHUNK_SIZE = 256 * 1024
 # A chunk is also closed after this long, so a killed writer loses at most ~1 s.
 DEFAULT_FLUSH_INTERVAL_S = 1.0

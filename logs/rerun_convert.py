@@ -1,7 +1,7 @@
 """A run log as a Rerun recording with a ready layout; the viewer and headless screenshots.
 
 Everything goes in column-wise (rr.send_columns), one call per series, so a
-60 s run at 1 kHz converts in well under the 3 s budget (bench/logging.py).
+60 s run at 1 kHz converts in well under the 3 s budget (bench/log_writer.py).
 Timelines: `time` (the loop's t_s as a duration) and `cycle` (sequence).
 Any viewer started here binds 127.0.0.1 (Rerun binds 0.0.0.0 unless told).
 """

@@ -12,7 +12,7 @@ its pipe (the rig died, even by SIGKILL) and then finalizes the file. Errors
 (e.g. ENOSPC) come back through a shared status page that `failed` reads
 without a system call.
 
-`InProcessLogWriter` has the same interface and writes directly, for
+`InProcessLogWriter` has the same interface (`logs.sink.Sink`) and writes directly, for
 `rig simulate` where no deadline exists and a process start would cost more
 than the whole log.
 """
@@ -29,7 +29,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Protocol, Self
+from typing import Self
 
 from logs.mcap_sink import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S, McapSink, RunHeader, check_header
 from logs.record import CanFrame, CycleRecord, Event, LoopStats
@@ -51,21 +51,6 @@ PIPE_SIZE = 1 << 20
 # Past this backlog the writer cannot keep up; the run should stop.
 MAX_BACKLOG_BYTES = 64 << 20
 CLOSE_TIMEOUT_S = 30.0
-
-
-class RunLogWriter(Protocol):
-    """What the loop calls; both writers implement it."""
-
-    @property
-    def failed(self) -> str | None: ...
-
-    def write_cycle(self, record: CycleRecord, frames: Sequence[CanFrame] = ()) -> None: ...
-
-    def write_event(self, event: Event) -> None: ...
-
-    def write_stats(self, stats: LoopStats) -> None: ...
-
-    def close(self) -> None: ...
 
 
 def write_status(page: mmap.mmap, state: int, message: str = "") -> None:

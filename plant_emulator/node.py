@@ -37,7 +37,7 @@ from controllers.types import ValveLayout
 from drivers.bus import BusPort
 from drivers.device_side import DeviceSide
 from drivers.eds import eds_path, load_od
-from drivers.protocol import SYNC_COUNTER_MAX, NodeIds, Protocol
+from drivers.protocol import SYNC_COUNTER_MAX, CanProtocol, NodeIds
 from plant_emulator.faults import FaultInjector, FaultParams
 from plant_emulator.node_devices import (
     DeviceSettings,
@@ -125,7 +125,7 @@ class EmulatorNode:
         self.sensors = sensors
         self.port = port
         self.clock = clock
-        self.protocol = Protocol(params.node_ids)
+        self.protocol = CanProtocol(params.node_ids)
         self.side = DeviceSide(self.protocol)
         self.health = port.health
         self.stats = NodeStats()

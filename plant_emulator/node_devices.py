@@ -20,7 +20,7 @@ from canopen.objectdictionary import ObjectDictionary
 from canopen.sdo import SdoAbortedError
 
 from drivers.device_side import DeviceSide
-from drivers.protocol import SYNC_COUNTER_MAX, ControlWord, Protocol, StatusWord
+from drivers.protocol import SYNC_COUNTER_MAX, CanProtocol, ControlWord, StatusWord
 from plant_emulator.node_emcy import (
     EMCY_HEARTBEAT_ERROR,
     EMCY_PDO_LENGTH_LONG,
@@ -79,7 +79,7 @@ class TpdoSchedule:
 class PreparedFrame:
     """A TPDO filled when its values are known; a SYNC only stamps the counter byte and sends it."""
 
-    def __init__(self, protocol: Protocol, message: str) -> None:
+    def __init__(self, protocol: CanProtocol, message: str) -> None:
         codec = protocol.codec(message)
         self.codec = codec
         self._encode = codec.encode_values
@@ -109,7 +109,7 @@ class PreparedFrame:
 class EmulatedDevice:
     """One CiA 301 slave: NMT, heartbeat producer, EMCY, object dictionary + SDO, one synchronous TPDO."""
 
-    def __init__(self, role: str, node_id: int, protocol: Protocol, side: DeviceSide, od: ObjectDictionary,
+    def __init__(self, role: str, node_id: int, protocol: CanProtocol, side: DeviceSide, od: ObjectDictionary,
                  settings: DeviceSettings, send: Send) -> None:
         self.role = role
         self.node_id = node_id
@@ -219,7 +219,7 @@ class ValveDevice(EmulatedDevice):
     A wrong-length RPDO is not applied (EMCY 0x8210 short / 0x8220 long).
     """
 
-    def __init__(self, role: str, node_id: int, protocol: Protocol, side: DeviceSide, od: ObjectDictionary,
+    def __init__(self, role: str, node_id: int, protocol: CanProtocol, side: DeviceSide, od: ObjectDictionary,
                  settings: DeviceSettings, send: Send, index: int, max_spool_m: float) -> None:
         self.index = index
         self.max_spool_m = max_spool_m

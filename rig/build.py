@@ -1,9 +1,15 @@
-"""Config sections to the domain objects of the other rooms (the only place that maps them)."""
+"""The composition root: config sections to the domain objects of the other rooms, and the loop of every mode.
+
+The only place that maps the config: `rig_loop(config, io, clock, sinks=...)` makes the loop
+that `rig simulate`, `rig run`, the benchmarks and the tests run, around whichever devices
+(`simulated_rig`, `can_rig`), clock and sinks the mode brings.
+"""
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from controllers.estimator import EstimatorParams, build_estimator
 from controllers.friction import FrictionCompensationParams
@@ -11,14 +17,25 @@ from controllers.observer import ForceObserverParams, observer_bandwidth
 from controllers.pid import PidParams, pid_bandwidth
 from controllers.registry import ControllerSettings, build_controller, build_trajectory
 from controllers.types import Controller, CylinderParams, Trajectory, ValveLayout
+from logs.sink import Sink
 from plant_emulator.friction import FrictionParams
 from plant_emulator.model import PlantParams, PlantState
-from plant_emulator.sensors import SensorParams
+from plant_emulator.plant import Plant, choose_kernel
+from plant_emulator.sensors import SensorModel, SensorParams
 from plant_emulator.valve import ValveParams
 from rig import config as cfg
+from rig.clock import Clock
 from rig.config import ConfigError
-from rig.loop import LoopSettings
-from rig.safety import SafetyLimits
+from rig.estimation import SensorEstimation, StateEstimation, TruthEstimation
+from rig.loop import LoopSettings, RigLoop, StopRequest
+from rig.process import warm_up_plant
+from rig.rig_io import RigIO
+from rig.safety import SafetyLimits, SafetySupervisor
+from rig.sim_io import SimulatedRig
+
+if TYPE_CHECKING:   # python-can and cantools are imported by the modes that use a bus only
+    from drivers.protocol import NodeIds
+    from rig.can_io import CanRig
 
 
 def cylinder_params(plant: cfg.Plant) -> CylinderParams:
@@ -179,4 +196,84 @@ def loop_settings(config: cfg.RigConfig, trajectory: Trajectory, duration_s: flo
         sensor_wait_s=loop.sensor_wait_s,
         overrun_trip_after=loop.overrun_trip_after,
         arm_fresh_cycles=loop.arm_fresh_cycles,
+    )
+
+
+# -- devices -------------------------------------------------------------------------------
+
+
+def node_ids(nodes: cfg.Nodes) -> NodeIds:
+    from drivers.protocol import NodeIds
+
+    try:
+        return NodeIds(rig=nodes.rig, encoder=nodes.encoder, pressures=nodes.pressures,
+                       valve_a=nodes.valve_a, valve_b=nodes.valve_b)
+    except ValueError as exc:
+        raise ConfigError(f"can.nodes: {exc}") from None
+
+
+def can_rig(config: cfg.RigConfig) -> CanRig:
+    """The rig's devices over the configured bus."""
+    from drivers.protocol import CanProtocol
+    from rig.can_io import CanRig, CanRigSettings
+
+    return CanRig(CanProtocol(node_ids(config.can.nodes)), CanRigSettings(
+        bus=config.can.bus_kwargs(),
+        layout=ValveLayout(config.plant.valve.layout),
+        encoder_zero_counts=config.calibration.encoder_zero_counts,
+        heartbeat_timeout_s=config.safety.heartbeat_timeout_s,
+        heartbeat_period_s=config.can.heartbeat_period_s,
+        lockstep=config.loop.lockstep,
+    ))
+
+
+def simulated_rig(config: cfg.RigConfig, duration_s: float | None = None) -> SimulatedRig:
+    """The true plant in-process, with ideal or modelled sensors (simulate.sensors); its integrator
+    kernel by simulate.plant_kernel (auto: plant_emulator.plant.choose_kernel for this run's length)."""
+    true_plant = config.true_plant()
+    params, initial = plant_params(true_plant), initial_state(true_plant)
+    substep_s = config.simulate.substep_s
+    kernel = choose_kernel(config.simulate.plant_kernel, expected_substeps(config, duration_s))
+    if kernel == "numba":
+        warm_up_plant(params, initial, substep_s, config.loop.period_s)   # not inside the timed run
+    plant = Plant(params, initial, substep_s=substep_s, kernel=kernel)
+    sensors = None
+    if config.simulate.sensors == "modelled":
+        sensors = SensorModel(sensor_params(config.emulator.sensors))
+    return SimulatedRig(
+        plant, sensors,
+        encoder_zero_counts=config.emulator.sensors.encoder_zero_counts,
+        encoder_resolution_m=config.emulator.sensors.encoder_resolution_m,
+    )
+
+
+def expected_substeps(config: cfg.RigConfig, duration_s: float | None = None) -> int:
+    """RK4 substeps a run of the configured case will take (the plant's share of its cost)."""
+    period = config.loop.period_s
+    seconds = duration_s if duration_s is not None else config.trajectory.duration_s + config.trajectory.hold_s
+    return math.ceil(seconds / period + 10) * max(1, math.ceil(period / config.simulate.substep_s - 1e-9))
+
+
+# -- the loop --------------------------------------------------------------------------------
+
+
+def estimation(config: cfg.RigConfig, io: RigIO) -> StateEstimation:
+    """The plant's truth for a simulated rig with ideal sensors (the paper's full-state feedback);
+    otherwise what sensors allow: velocity and acceleration from the encoder."""
+    if isinstance(io, SimulatedRig) and io.sensors is None:
+        return TruthEstimation()
+    return SensorEstimation(differentiator(config))
+
+
+def rig_loop(
+    config: cfg.RigConfig, io: RigIO, clock: Clock, *, sinks: Sequence[Sink] = (),
+    stop: StopRequest | None = None, duration_s: float | None = None,
+) -> RigLoop:
+    """The loop of every mode: controller, trajectory, estimation, safety and timing from the config,
+    around the mode's devices, clock and sinks. duration_s overrides the trajectory's length plus hold."""
+    reference = trajectory(config)
+    return RigLoop(
+        io=io, clock=clock, controller=controller(config), trajectory=reference,
+        estimation=estimation(config, io), safety=SafetySupervisor(safety_limits(config)),
+        settings=loop_settings(config, reference, duration_s), sinks=sinks, stop=stop,
     )

@@ -30,7 +30,7 @@ from drivers.devices import (
     ValveAmplifier,
 )
 from drivers.health import BusHealth
-from drivers.protocol import NmtState, Protocol, frame_bits_worst_case
+from drivers.protocol import CanProtocol, NmtState, frame_bits_worst_case
 from drivers.router import FrameRouter
 from logs.record import CanFrame
 from rig.rig_io import DeviceReport, RigIOError, Sample
@@ -53,7 +53,7 @@ class CanRigSettings:
 
 
 class CanRig:
-    def __init__(self, protocol: Protocol, settings: CanRigSettings) -> None:
+    def __init__(self, protocol: CanProtocol, settings: CanRigSettings) -> None:
         self.protocol = protocol
         self.settings = settings
         self.valve_count = settings.layout.valve_count

@@ -8,14 +8,12 @@ SIGTERM and --duration end it with exit code 0.
 
 from __future__ import annotations
 
-import signal
 import sys
-from types import FrameType
-from typing import Any, TextIO
+from typing import TextIO
 
 from controllers.types import ValveLayout
 from drivers.bus import BusPort, accept_only, open_bus
-from drivers.protocol import NodeIds, Protocol
+from drivers.protocol import CanProtocol
 from plant_emulator.faults import FaultParams
 from plant_emulator.node import EmulatorNode, NodeParams
 from plant_emulator.plant import Plant
@@ -23,14 +21,8 @@ from plant_emulator.sensors import SensorModel
 from rig import build
 from rig import config as cfg
 from rig.config import ConfigError
-
-
-def node_ids(nodes: cfg.Nodes) -> NodeIds:
-    try:
-        return NodeIds(rig=nodes.rig, encoder=nodes.encoder, pressures=nodes.pressures,
-                       valve_a=nodes.valve_a, valve_b=nodes.valve_b)
-    except ValueError as exc:
-        raise ConfigError(f"can.nodes: {exc}") from None
+from rig.loop import StopRequest
+from rig.process import stop_on_signals, warm_up_plant
 
 
 def fault_params(faults: cfg.Faults) -> FaultParams:
@@ -41,7 +33,7 @@ def node_params(config: cfg.RigConfig) -> NodeParams:
     emulator = config.emulator
     return NodeParams(
         layout=ValveLayout(config.true_plant().valve.layout),
-        node_ids=node_ids(config.can.nodes),
+        node_ids=build.node_ids(config.can.nodes),
         period_s=config.loop.period_s,
         lockstep=config.loop.lockstep,
         heartbeat_period_s=config.can.heartbeat_period_s,
@@ -59,24 +51,28 @@ def node_params(config: cfg.RigConfig) -> NodeParams:
 _ROLES = ("encoder", "pressures", "valve_a", "valve_b")
 
 
-def build_plant(config: cfg.RigConfig) -> Plant:
+def build_plant(config: cfg.RigConfig, warm_up: bool = False) -> Plant:
+    """The true plant; warm_up first loads the compiled integrator (so it is loaded before "ready")."""
     true_plant = config.true_plant()
-    return Plant(build.plant_params(true_plant), build.initial_state(true_plant), substep_s=config.emulator.substep_s)
+    params, initial = build.plant_params(true_plant), build.initial_state(true_plant)
+    if warm_up:
+        warm_up_plant(params, initial, config.emulator.substep_s, config.loop.period_s)
+    return Plant(params, initial, substep_s=config.emulator.substep_s)
 
 
 def build_sensors(config: cfg.RigConfig) -> SensorModel:
     return SensorModel(build.sensor_params(config.emulator.sensors))
 
 
-def build_node(config: cfg.RigConfig, port: BusPort) -> EmulatorNode:
-    node = _node_or_config_error(node_params(config), config, port)
+def build_node(config: cfg.RigConfig, port: BusPort, plant: Plant | None = None) -> EmulatorNode:
+    node = _node_or_config_error(node_params(config), plant or build_plant(config), config, port)
     accept_only(port.bus, node.listened_ids())   # foreign ids never reach the node (kernel filters on SocketCAN)
     return node
 
 
 def open_port(config: cfg.RigConfig, params: NodeParams) -> BusPort:
     """The bus, dropping the devices' own frames (udp_multicast loops them back)."""
-    own_ids = Protocol(params.node_ids).device_tx_ids(params.layout)
+    own_ids = CanProtocol(params.node_ids).device_tx_ids(params.layout)
     return BusPort(open_bus(config.can.bus_kwargs()), own_ids=own_ids)
 
 
@@ -86,25 +82,24 @@ def emulate(config: cfg.RigConfig, duration_s: float | None = None, out: TextIO 
     if duration_s is not None and not duration_s > 0:
         raise ConfigError(f"--duration: must be > 0 s, got {duration_s:g}")
     params = node_params(config)
-    build_plant(config).advance(config.loop.period_s, (0.0,) * params.layout.valve_count)  # compile before "ready"
+    plant = build_plant(config, warm_up=True)   # before the port opens: no SYNC queues up meanwhile
     port = open_port(config, params)
     try:
-        node = _node_or_config_error(params, config, port)
-        accept_only(port.bus, node.listened_ids())
-        stop = _StopOnSignals()
-        with stop:
+        node = build_node(config, port, plant)
+        stop = StopRequest()
+        with stop_on_signals(stop.request):
             node.start()
             print(_ready_line(config, params), file=out, flush=True)
-            node.run(should_stop=stop.requested, duration_s=duration_s)
+            node.run(should_stop=lambda: stop.reason is not None, duration_s=duration_s)
         print(f"emulator stopped ({stop.reason or 'duration'}): {node.summary()}", file=out, flush=True)
     finally:
         port.close()
     return 0
 
 
-def _node_or_config_error(params: NodeParams, config: cfg.RigConfig, port: BusPort) -> EmulatorNode:
+def _node_or_config_error(params: NodeParams, plant: Plant, config: cfg.RigConfig, port: BusPort) -> EmulatorNode:
     try:
-        return EmulatorNode(params, build_plant(config), build_sensors(config), port)
+        return EmulatorNode(params, plant, build_sensors(config), port)
     except ValueError as exc:
         if "EDS" in str(exc):
             raise ConfigError(f"devices: {exc}") from None
@@ -122,25 +117,3 @@ def _ready_line(config: cfg.RigConfig, params: NodeParams) -> str:
     return (f"emulator ready on {bus.get('interface', 'default')} {bus.get('channel', '')}: "
             f"{params.layout.value}, {nodes}, {mode}, devices {boot}, faults: {params.faults.describe()}")
 
-
-class _StopOnSignals:
-    """SIGINT/SIGTERM set a flag the node's loop polls (it checks at least every idle step)."""
-
-    def __init__(self) -> None:
-        self.reason: str | None = None
-        self._previous: dict[int, Any] = {}
-
-    def requested(self) -> bool:
-        return self.reason is not None
-
-    def _handler(self, signum: int, frame: FrameType | None) -> None:
-        self.reason = signal.Signals(signum).name
-
-    def __enter__(self) -> _StopOnSignals:
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            self._previous[signum] = signal.signal(signum, self._handler)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for signum, previous in self._previous.items():
-            signal.signal(signum, previous)

@@ -12,40 +12,28 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
 
 from controllers.types import Command, Controller, Reference, State, Trajectory
-from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopState, LoopStats
+from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopState
+from logs.sink import Sink
 from rig.clock import Clock
 from rig.estimation import StateEstimation
 from rig.rig_io import RigIO, RigIOError, Sample
 from rig.safety import SafetySupervisor
 
 
-class CycleSink(Protocol):
-    """Where records go: the MCAP writer (or a memory buffer)."""
-
-    def write_cycle(self, record: CycleRecord, frames: Sequence[CanFrame] = ()) -> None: ...
-
-    def write_event(self, event: Event) -> None: ...
-
-    def write_stats(self, stats: LoopStats) -> None: ...
-
-    @property
-    def failed(self) -> str | None: ...
-
-
 @dataclass(frozen=True)
 class LoopSettings:
+    """The loop's numbers; their defaults live in the config (`loop.*`), rig.build maps them."""
+
     period_s: float
     duration_s: float
     sensor_wait_s: float
-    overrun_trip_after: int = 0        # consecutive overruns that trip; 0 = only count
-    arm_fresh_cycles: int = 3          # fresh sensor cycles required before the valve is commanded
+    overrun_trip_after: int            # consecutive overruns that trip; 0 = only count
+    arm_fresh_cycles: int              # fresh sensor cycles required before the valve is commanded
     arm_timeout_s: float = 2.0
-    stats_every_s: float = 1.0
 
 
 @dataclass
@@ -93,12 +81,12 @@ class RigLoop:
         estimation: StateEstimation,
         safety: SafetySupervisor,
         settings: LoopSettings,
-        sink: CycleSink | None = None,
+        sinks: Sequence[Sink] = (),
         stop: StopRequest | None = None,
-        on_event: Callable[[Event], None] | None = None,
-        on_progress: Callable[[CycleRecord], None] | None = None,
         keep_records: bool = True,
     ) -> None:
+        """sinks: every cycle, event and statistic goes to each, in order (MCAP writer, live view,
+        progress lines, ...); keep_records also keeps the cycles in `records` (summaries, tests)."""
         self.io = io
         self.clock = clock
         self.controller = controller
@@ -106,10 +94,8 @@ class RigLoop:
         self.estimation = estimation
         self.safety = safety
         self.settings = settings
-        self.sink = sink
+        self.sinks = tuple(sinks)
         self.stop = stop or StopRequest()
-        self.on_event = on_event
-        self.on_progress = on_progress
         self.keep_records = keep_records
         self.records: list[CycleRecord] = []
         self.events: list[Event] = []
@@ -119,6 +105,11 @@ class RigLoop:
         self._sensor_wait_s = 0.0
 
     # ------------------------------------------------------------------ public
+
+    @property
+    def overruns(self) -> int:
+        """Overruns so far, skipped slots included."""
+        return self._overruns
 
     def run(self) -> LoopResult:
         wall_start = time.perf_counter()
@@ -190,7 +181,7 @@ class RigLoop:
         settings = self.settings
         period = settings.period_s
         n_cycles = int(round(settings.duration_s / period)) + 1
-        clock, sink = self.clock, self.sink
+        clock, sinks = self.clock, self.sinks
         perf = time.perf_counter
         consecutive_overruns = 0
         self.controller.reset()
@@ -223,14 +214,12 @@ class RigLoop:
                 record.overrun = True
             else:
                 consecutive_overruns = 0
-            if sink is not None:
+            for sink in sinks:
                 sink.write_cycle(record, frames)
             if self.keep_records:
                 self.records.append(record)
-            if self.on_progress is not None:
-                self.on_progress(record)
-            if trip is None and sink is not None and sink.failed:
-                trip = f"log: {sink.failed}"
+            if trip is None:
+                trip = _sink_failure(sinks)
             if trip is None and settings.overrun_trip_after and consecutive_overruns >= settings.overrun_trip_after:
                 trip = f"{consecutive_overruns} consecutive overruns (loop.overrun_trip_after = {settings.overrun_trip_after})"
             if trip is not None:
@@ -264,23 +253,22 @@ class RigLoop:
             io.make_safe()
             sent = tuple(0.0 for _ in command.spool_m)
         io_out += perf() - sending
-        requested = getattr(self.controller, "requested_spool_m", command.spool_m)
-        record = _record(cycle, t, reference, state, sample, requested, command, sent, lateness, collected)
+        record = _record(cycle, t, reference, state, sample, command, sent, lateness, collected)
         record.io_out_s = io_out
         return record, sample.frames, trip                                        # 7 (by the caller)
 
     def _log_safe_command(self, state: LoopState) -> None:
         """The frames of the safe command go into the log as one last record (sent = 0)."""
-        take = getattr(self.io, "take_frames", None)
-        frames = take() if take is not None else ()
-        if self.sink is None or not frames:
+        frames = self.io.take_frames()
+        if not self.sinks or not frames:
             return
         last = self.records[-1] if self.records else None
         record = CycleRecord(
             cycle=last.cycle + 1 if last else 0, t_s=last.t_s + self.settings.period_s if last else 0.0,
             sent_a_m=0.0, sent_b_m=0.0 if self.io.valve_count > 1 else math.nan, state=int(state),
         )
-        self.sink.write_cycle(record, frames)
+        for sink in self.sinks:
+            sink.write_cycle(record, frames)
 
     # --------------------------------------------------------------- events
 
@@ -291,17 +279,24 @@ class RigLoop:
     def _event(self, level: EventLevel, kind: str, message: str) -> None:
         event = Event(t_s=self.clock.now() - self._t0, level=level, kind=kind, message=message)
         self.events.append(event)
-        if self.sink is not None:
-            self.sink.write_event(event)
-        if self.on_event is not None:
-            self.on_event(event)
+        for sink in self.sinks:
+            sink.write_event(event)
+
+
+def _sink_failure(sinks: Sequence[Sink]) -> str | None:
+    """The first sink's reason to stop (the log must never be lost silently)."""
+    for sink in sinks:
+        failed = sink.failed
+        if failed:
+            return f"log: {failed}"
+    return None
 
 
 def _record(
-    cycle: int, t: float, ref: Reference, state: State, sample: Sample, requested: tuple[float, ...],
+    cycle: int, t: float, ref: Reference, state: State, sample: Sample,
     command: Command, sent: tuple[float, ...], lateness: float, now: float,
 ) -> CycleRecord:
-    spool = requested
+    spool = command.requested_spool_m
     actual = sample.spool_actual_m
     two = len(spool) > 1
     return CycleRecord(

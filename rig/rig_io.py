@@ -82,6 +82,10 @@ class RigIO(Protocol):
         """Valve(s) to the safe setpoint and amplifier(s) disabled. Never raises."""
         ...
 
+    def take_frames(self) -> Sequence[CanFrame]:
+        """Frames sent and received since the last collect (at the end: the safe command's); () without a bus."""
+        ...
+
     def close(self) -> DeviceReport: ...
 
 

@@ -70,5 +70,8 @@ class SimulatedRig:
     def make_safe(self) -> None:
         self._setpoint = self._safe
 
+    def take_frames(self) -> tuple[()]:
+        return ()   # no bus
+
     def close(self) -> DeviceReport:
         return DeviceReport(bus_load=math.nan)

@@ -46,7 +46,7 @@ def closed_loop_rhs(cylinder, controller, trajectory, log=None):
     def f(t: float, x: np.ndarray) -> list[float]:
         command = controller.update(t, State(x[0], x[1], x[2], x[3]), trajectory.sample(t))
         if log is not None:
-            log.append(getattr(controller, "requested_spool_m", command.spool_m))
+            log.append(command.requested_spool_m)
         return rhs(cylinder, x, *valve_openings(cylinder, command))
     return f
 

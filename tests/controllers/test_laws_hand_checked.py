@@ -145,7 +145,7 @@ def test_every_law_saturates_and_reports_the_request():
         command = law.update(0.0, state, far)
         assert all(abs(u) <= 1e-5 for u in command.spool_m)
         assert command.spool_m[0] == 1e-5  # the push towards +x1
-        assert law.requested_spool_m[0] > 1e-5
+        assert command.requested_spool_m[0] > 1e-5
 
 
 def test_nan_state_closes_the_valve_instead_of_opening_it():

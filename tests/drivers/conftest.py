@@ -5,14 +5,14 @@ import os
 
 import pytest
 
-from drivers.protocol import Protocol
+from drivers.protocol import CanProtocol
 
 _channel_numbers = itertools.count()
 
 
 @pytest.fixture(scope="session")
-def protocol() -> Protocol:
-    return Protocol()
+def protocol() -> CanProtocol:
+    return CanProtocol()
 
 
 @pytest.fixture

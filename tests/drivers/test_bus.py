@@ -7,7 +7,7 @@ import pytest
 
 from controllers.types import ValveLayout
 from drivers.bus import BusOpenError, BusPort, open_bus
-from drivers.protocol import Protocol
+from drivers.protocol import CanProtocol
 
 
 def test_open_virtual_bus_with_passthrough_keywords(virtual_channel: str) -> None:
@@ -53,7 +53,7 @@ def test_no_interface_anywhere_says_how_to_configure(monkeypatch: pytest.MonkeyP
         open_bus({})
 
 
-def test_port_drops_own_frames_by_id_and_by_is_rx(protocol: Protocol, virtual_channel: str) -> None:
+def test_port_drops_own_frames_by_id_and_by_is_rx(protocol: CanProtocol, virtual_channel: str) -> None:
     layout = ValveLayout.FIVE_PORT
     rig_bus = can.Bus(interface="virtual", channel=virtual_channel, receive_own_messages=True)
     device_bus = can.Bus(interface="virtual", channel=virtual_channel)
@@ -73,7 +73,7 @@ def test_port_drops_own_frames_by_id_and_by_is_rx(protocol: Protocol, virtual_ch
         device_bus.shutdown()
 
 
-def test_port_counts_send_errors_instead_of_raising(protocol: Protocol, virtual_channel: str) -> None:
+def test_port_counts_send_errors_instead_of_raising(protocol: CanProtocol, virtual_channel: str) -> None:
     bus = can.Bus(interface="virtual", channel=virtual_channel)
     port = BusPort(bus)
     bus.shutdown()

@@ -11,7 +11,7 @@ from pathlib import Path
 import cantools
 import pytest
 
-from drivers.protocol import DEFAULT_DBC, Protocol
+from drivers.protocol import DEFAULT_DBC, CanProtocol
 
 DATABASE = cantools.database.load_file(str(DEFAULT_DBC))
 MESSAGES = [m.name for m in DATABASE.messages]
@@ -34,7 +34,7 @@ def _random_in_range(message: cantools.database.can.Message, rng: random.Random)
 
 
 @pytest.mark.parametrize("name", MESSAGES)
-def test_encode_matches_cantools_and_round_trips(protocol: Protocol, name: str) -> None:
+def test_encode_matches_cantools_and_round_trips(protocol: CanProtocol, name: str) -> None:
     message = DATABASE.get_message_by_name(name)
     codec = protocol.codec(name)
     rng = random.Random(name)
@@ -48,7 +48,7 @@ def test_encode_matches_cantools_and_round_trips(protocol: Protocol, name: str) 
 
 
 @pytest.mark.parametrize("name", MESSAGES)
-def test_decode_matches_cantools_bit_for_bit_on_random_payloads(protocol: Protocol, name: str) -> None:
+def test_decode_matches_cantools_bit_for_bit_on_random_payloads(protocol: CanProtocol, name: str) -> None:
     message = DATABASE.get_message_by_name(name)
     codec = protocol.codec(name)
     rng = random.Random(f"payload-{name}")
@@ -63,7 +63,7 @@ def test_decode_matches_cantools_bit_for_bit_on_random_payloads(protocol: Protoc
 
 
 @pytest.mark.parametrize("name", MESSAGES)
-def test_range_check_agrees_with_dbc_limits(protocol: Protocol, name: str) -> None:
+def test_range_check_agrees_with_dbc_limits(protocol: CanProtocol, name: str) -> None:
     message = DATABASE.get_message_by_name(name)
     codec = protocol.codec(name)
     rng = random.Random(f"range-{name}")
@@ -79,7 +79,7 @@ def test_range_check_agrees_with_dbc_limits(protocol: Protocol, name: str) -> No
         assert found == (expected_bad[0] if expected_bad else -1)
 
 
-def test_encode_rejects_values_that_do_not_fit_the_signal(protocol: Protocol) -> None:
+def test_encode_rejects_values_that_do_not_fit_the_signal(protocol: CanProtocol) -> None:
     codec = protocol.codec("Pressures")
     with pytest.raises(ValueError, match="PressureA"):
         codec.encode(PressureA=2.0e6, PressureB=1e5, PressureSupply=6e5, SyncCounter=1)

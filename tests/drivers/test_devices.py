@@ -23,7 +23,7 @@ from drivers.devices import (
     ValveAmplifier,
     send_estop,
 )
-from drivers.protocol import ControlWord, NmtCommand, NmtState, NodeIds, Protocol, StatusWord
+from drivers.protocol import CanProtocol, ControlWord, NmtCommand, NmtState, NodeIds, StatusWord
 from drivers.router import FrameRouter
 
 LAYOUT = ValveLayout.TWO_THREE_PORT
@@ -32,7 +32,7 @@ LAYOUT = ValveLayout.TWO_THREE_PORT
 class Rig:
     """The rig's side: a port that drops its own frames and a router with every device."""
 
-    def __init__(self, protocol: Protocol, bus: can.BusABC) -> None:
+    def __init__(self, protocol: CanProtocol, bus: can.BusABC) -> None:
         self.port = BusPort(bus, own_ids=protocol.rig_tx_ids(LAYOUT))
         self.router = FrameRouter(protocol, self.port.health)
         self.encoder = Encoder(protocol, zero_offset_m=0.25)
@@ -48,7 +48,7 @@ class Rig:
 class Emulator:
     """A minimal device side answering SYNC from fixed values (the real one is plant_emulator)."""
 
-    def __init__(self, protocol: Protocol, bus: can.BusABC) -> None:
+    def __init__(self, protocol: CanProtocol, bus: can.BusABC) -> None:
         self.side = DeviceSide(protocol)
         self.port = BusPort(bus, own_ids=protocol.device_tx_ids(LAYOUT))
         self.received: list = []
@@ -68,7 +68,7 @@ class Emulator:
 
 
 @pytest.fixture
-def pair(protocol: Protocol, virtual_channel: str) -> Iterator[tuple[Rig, Emulator]]:
+def pair(protocol: CanProtocol, virtual_channel: str) -> Iterator[tuple[Rig, Emulator]]:
     rig_bus = can.Bus(interface="virtual", channel=virtual_channel, receive_own_messages=True)
     emu_bus = can.Bus(interface="virtual", channel=virtual_channel, receive_own_messages=True)
     try:
@@ -78,7 +78,7 @@ def pair(protocol: Protocol, virtual_channel: str) -> Iterator[tuple[Rig, Emulat
         emu_bus.shutdown()
 
 
-def test_sync_answers_come_back_as_fresh_measurements(pair: tuple[Rig, Emulator], protocol: Protocol) -> None:
+def test_sync_answers_come_back_as_fresh_measurements(pair: tuple[Rig, Emulator], protocol: CanProtocol) -> None:
     rig, emu = pair
     divider = protocol.sync_divider("ValveA_Status")
     for _ in range(divider):
@@ -138,7 +138,7 @@ def test_nmt_commands_and_fault_reset(pair: tuple[Rig, Emulator]) -> None:
         rig.nmt.start(300)
 
 
-def test_emcy_and_estop_are_reported(pair: tuple[Rig, Emulator], protocol: Protocol) -> None:
+def test_emcy_and_estop_are_reported(pair: tuple[Rig, Emulator], protocol: CanProtocol) -> None:
     rig, emu = pair
     emu.port.send(emu.side.emcy("valve_a", 0x5000, 0x01, 0xABCDEF))
     send_estop(protocol, emu.port, source_node=0x30, reason=2)
@@ -151,7 +151,7 @@ def test_emcy_and_estop_are_reported(pair: tuple[Rig, Emulator], protocol: Proto
     assert rig.estop.triggered and rig.estop.event.source_node == 0x30 and rig.estop.event.reason == 2
 
 
-def test_rig_heartbeat_and_boot_up_reach_devices(pair: tuple[Rig, Emulator], protocol: Protocol) -> None:
+def test_rig_heartbeat_and_boot_up_reach_devices(pair: tuple[Rig, Emulator], protocol: CanProtocol) -> None:
     rig, emu = pair
     now = [100.0]
     producer = HeartbeatProducer(protocol, rig.port, clock=lambda: now[0])
@@ -169,7 +169,7 @@ def test_rig_heartbeat_and_boot_up_reach_devices(pair: tuple[Rig, Emulator], pro
     assert all(f.role == "rig" for f in emu.received)
 
 
-def test_heartbeat_monitor_reports_missing_late_and_reboot(protocol: Protocol) -> None:
+def test_heartbeat_monitor_reports_missing_late_and_reboot(protocol: CanProtocol) -> None:
     now = [0.0]
     monitor = HeartbeatMonitor(protocol, {"encoder": 0.25, "valve_a": 0.25}, clock=lambda: now[0])
     router = FrameRouter(protocol)
@@ -190,7 +190,7 @@ def test_heartbeat_monitor_reports_missing_late_and_reboot(protocol: Protocol) -
     assert monitor.status("encoder").boot_count == 1 and monitor.status("encoder").state == NmtState.BOOT_UP
 
 
-def test_heartbeat_monitor_quiet_window_hides_nothing(protocol: Protocol) -> None:
+def test_heartbeat_monitor_quiet_window_hides_nothing(protocol: CanProtocol) -> None:
     """check() skips its scan while no heartbeat can have expired; a reboot or a state change still shows at once."""
     now = [0.0]
     monitor = HeartbeatMonitor(protocol, {"encoder": 0.25, "valve_a": 0.5}, clock=lambda: now[0],
@@ -215,7 +215,7 @@ def test_heartbeat_monitor_quiet_window_hides_nothing(protocol: Protocol) -> Non
 
 
 def test_devices_follow_configured_node_ids(virtual_channel: str) -> None:
-    protocol = Protocol(NodeIds(encoder=0x11, pressures=0x21, valve_a=0x41, valve_b=0x42))
+    protocol = CanProtocol(NodeIds(encoder=0x11, pressures=0x21, valve_a=0x41, valve_b=0x42))
     frames: list[can.Message] = []
     valve = ValveAmplifier(protocol, frames.append, 1)
     valve.send_setpoint(1e-4)
@@ -225,10 +225,10 @@ def test_devices_follow_configured_node_ids(virtual_channel: str) -> None:
     router.attach(encoder)
     assert router.dispatch(DeviceSide(protocol).encoder_position(1000, 9))
     assert encoder.read().position_m == pytest.approx(-5e-3) and router.health.frames_ok == 1
-    assert not router.dispatch(Protocol().message("Encoder_Position", 1000, 9))  # the default id is unknown here
+    assert not router.dispatch(CanProtocol().message("Encoder_Position", 1000, 9))  # the default id is unknown here
 
 
-def test_sync_producer_periodic_sends_the_counter_sequence(protocol: Protocol, virtual_channel: str) -> None:
+def test_sync_producer_periodic_sends_the_counter_sequence(protocol: CanProtocol, virtual_channel: str) -> None:
     bus = can.Bus(interface="virtual", channel=virtual_channel)
     listener = can.Bus(interface="virtual", channel=virtual_channel)
     try:

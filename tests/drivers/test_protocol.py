@@ -8,8 +8,8 @@ import pytest
 
 from controllers.types import ValveLayout
 from drivers.protocol import (
+    CanProtocol,
     NodeIds,
-    Protocol,
     bus_load,
     frame_bits_worst_case,
     layout_bus_load,
@@ -17,14 +17,14 @@ from drivers.protocol import (
 )
 
 
-def test_default_ids_are_the_dbc_ids(protocol: Protocol) -> None:
+def test_default_ids_are_the_dbc_ids(protocol: CanProtocol) -> None:
     for message in protocol.database.messages:
         assert protocol.frame_id[message.name] == message.frame_id
 
 
 def test_rebasing_keeps_function_code_and_takes_configured_node() -> None:
     nodes = NodeIds(rig=0x02, encoder=0x05, pressures=0x06, valve_a=0x07, valve_b=0x08)
-    p = Protocol(nodes)
+    p = CanProtocol(nodes)
     assert p.ids.sync == 0x080 and p.ids.nmt == 0x000 and p.ids.estop == 0x001
     assert p.ids.encoder == 0x180 + 0x05
     assert p.ids.pressures == 0x180 + 0x06
@@ -45,15 +45,15 @@ def test_bad_node_ids_are_one_line_errors(kwargs: dict, match: str) -> None:
         NodeIds(**kwargs)
 
 
-def test_sync_dividers_from_dbc_and_overrides(protocol: Protocol) -> None:
+def test_sync_dividers_from_dbc_and_overrides(protocol: CanProtocol) -> None:
     assert protocol.sync_divider("Encoder_Position") == 1
     assert protocol.sync_divider("Heartbeat_Encoder") is None
     status_n = protocol.sync_divider("ValveA_Status")
     assert [c for c in range(1, 241) if protocol.due_on_sync("ValveA_Status", c)] == list(range(status_n, 241, status_n))
-    every = Protocol(sync_dividers={"ValveA_Status": 1})
+    every = CanProtocol(sync_dividers={"ValveA_Status": 1})
     assert all(every.due_on_sync("ValveA_Status", c) for c in range(1, 241))
     with pytest.raises(ValueError, match="not a synchronous"):
-        Protocol(sync_dividers={"Heartbeat_Encoder": 2})
+        CanProtocol(sync_dividers={"Heartbeat_Encoder": 2})
 
 
 def test_sync_counter_runs_1_to_240() -> None:
@@ -112,7 +112,7 @@ def test_bus_load_scales_with_frames_and_period() -> None:
         bus_load([(9, 1.0)], 1_000_000, 1e-3)
 
 
-def test_both_layouts_stay_near_half_the_bus_at_1khz(protocol: Protocol) -> None:
+def test_both_layouts_stay_near_half_the_bus_at_1khz(protocol: CanProtocol) -> None:
     five = layout_bus_load(protocol, ValveLayout.FIVE_PORT, 1e-3)
     two = layout_bus_load(protocol, ValveLayout.TWO_THREE_PORT, 1e-3)
     # Worst-case stuffing. The CiA mappings (32-bit 0x6004, 16-bit control and status words)
@@ -122,7 +122,7 @@ def test_both_layouts_stay_near_half_the_bus_at_1khz(protocol: Protocol) -> None
     assert "ValveB_Setpoint" not in names and {"SYNC", "Encoder_Position", "Pressures", "ValveA_Setpoint"} <= names
 
 
-def test_own_id_sets_split_rig_and_devices(protocol: Protocol) -> None:
+def test_own_id_sets_split_rig_and_devices(protocol: CanProtocol) -> None:
     layout = ValveLayout.TWO_THREE_PORT
     rig, devices = protocol.rig_tx_ids(layout), protocol.device_tx_ids(layout)
     assert not rig & devices

@@ -6,18 +6,18 @@ import can
 
 from drivers.device_side import DeviceSide
 from drivers.devices import Encoder, PressureSensors
-from drivers.protocol import Protocol
+from drivers.protocol import CanProtocol
 from drivers.router import FrameRouter
 
 
-def _router(protocol: Protocol) -> tuple[FrameRouter, Encoder, PressureSensors]:
+def _router(protocol: CanProtocol) -> tuple[FrameRouter, Encoder, PressureSensors]:
     router = FrameRouter(protocol)
     encoder, pressures = Encoder(protocol), PressureSensors(protocol)
     router.attach(encoder, pressures)
     return router, encoder, pressures
 
 
-def test_good_frame_reaches_its_device(protocol: Protocol) -> None:
+def test_good_frame_reaches_its_device(protocol: CanProtocol) -> None:
     router, encoder, pressures = _router(protocol)
     msg = DeviceSide(protocol).pressures(2.0e5, 3.0e5, 6.0e5, sync_counter=7)
     msg.timestamp = 12.5
@@ -29,7 +29,7 @@ def test_good_frame_reaches_its_device(protocol: Protocol) -> None:
     assert router.health.frames_ok == 1 and router.health.frames_bad == 0
 
 
-def test_unknown_id_and_extended_id_are_counted(protocol: Protocol) -> None:
+def test_unknown_id_and_extended_id_are_counted(protocol: CanProtocol) -> None:
     router, _, _ = _router(protocol)
     assert not router.dispatch(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
     encoder_id = protocol.ids.encoder
@@ -37,7 +37,7 @@ def test_unknown_id_and_extended_id_are_counted(protocol: Protocol) -> None:
     assert router.health.unknown_id == 2 and router.health.last_unknown_id == encoder_id
 
 
-def test_wrong_dlc_is_counted_and_not_delivered(protocol: Protocol) -> None:
+def test_wrong_dlc_is_counted_and_not_delivered(protocol: CanProtocol) -> None:
     router, encoder, _ = _router(protocol)
     for data in (bytes(3), bytes(8), b""):
         assert not router.dispatch(can.Message(arbitration_id=protocol.ids.encoder, data=data, is_extended_id=False))
@@ -45,7 +45,7 @@ def test_wrong_dlc_is_counted_and_not_delivered(protocol: Protocol) -> None:
     assert encoder.read() is None
 
 
-def test_out_of_range_is_counted_with_signal_and_not_delivered(protocol: Protocol) -> None:
+def test_out_of_range_is_counted_with_signal_and_not_delivered(protocol: CanProtocol) -> None:
     router, _, pressures = _router(protocol)
     # 0xFFFF in PressureB: a sensor fault pattern beyond the DBC's maximum.
     data = bytearray(DeviceSide(protocol).pressures(2e5, 2e5, 6e5, 3).data)
@@ -57,7 +57,7 @@ def test_out_of_range_is_counted_with_signal_and_not_delivered(protocol: Protoco
     assert pressures.read() is None
 
 
-def test_error_and_remote_frames_are_counted(protocol: Protocol) -> None:
+def test_error_and_remote_frames_are_counted(protocol: CanProtocol) -> None:
     router, _, _ = _router(protocol)
     assert not router.dispatch(can.Message(is_error_frame=True, arbitration_id=0x20000004, data=bytes(8)))
     assert not router.dispatch(can.Message(arbitration_id=protocol.ids.encoder, is_remote_frame=True,
@@ -66,7 +66,7 @@ def test_error_and_remote_frames_are_counted(protocol: Protocol) -> None:
     assert "ok=0" in router.health.summary()
 
 
-def test_known_but_unsubscribed_frame_is_checked_then_ignored(protocol: Protocol) -> None:
+def test_known_but_unsubscribed_frame_is_checked_then_ignored(protocol: CanProtocol) -> None:
     router, _, _ = _router(protocol)
     assert router.dispatch(DeviceSide(protocol).heartbeat("valve_b", 5))
     assert not router.dispatch(can.Message(arbitration_id=protocol.ids.heartbeat["valve_b"], data=b"\x05\x00",
@@ -74,7 +74,7 @@ def test_known_but_unsubscribed_frame_is_checked_then_ignored(protocol: Protocol
     assert router.health.frames_ok == 1 and router.health.wrong_dlc == 1
 
 
-def test_tap_sees_every_frame(protocol: Protocol) -> None:
+def test_tap_sees_every_frame(protocol: CanProtocol) -> None:
     router, _, _ = _router(protocol)
     seen: list[can.Message] = []
     router.tap = seen.append

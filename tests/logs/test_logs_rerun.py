@@ -12,8 +12,9 @@ import rerun as rr
 
 from logs.live import LiveView
 from logs.reader import read_run
-from logs.record import CycleRecord
+from logs.record import CycleRecord, Event, EventLevel
 from logs.rerun_convert import FIELD_SERIES, rerun_command, save_rrd, screenshot
+from logs.sink import Sink
 from logs.writer import InProcessLogWriter
 from tests.logs.conftest import write_synthetic_log
 
@@ -59,10 +60,12 @@ def test_live_view_batches_into_the_recording(tmp_path):
     out = tmp_path / "live.rrd"
     rec.save(str(out))
     view = LiveView(recording=rec, flush_period_s=0.02)
+    assert isinstance(view, Sink)   # the loop's sinks list takes it as it takes the MCAP writer
     for i in range(300):
-        view.log_cycle(CycleRecord(cycle=i, t_s=i * 1e-3, theta1_m=np.sin(i * 1e-3), position_m=0.0, lateness_s=1e-5))
+        view.write_cycle(CycleRecord(cycle=i, t_s=i * 1e-3, theta1_m=np.sin(i * 1e-3), position_m=0.0, lateness_s=1e-5))
         if i % 100 == 0:
             time.sleep(0.05)  # let the thread flush mid-run
+    view.write_event(Event(t_s=0.3, level=EventLevel.ERROR, kind="trip", message="FAULT: e-stop"))
     view.close()
     view.close()
     rec.disconnect()
@@ -70,6 +73,7 @@ def test_live_view_batches_into_the_recording(tmp_path):
     assert rows[("/position/reference", "Scalars:scalars")] == 300
     assert rows[("/timing/lateness", "Scalars:scalars")] == 300
     assert ("/position/true", "Scalars:scalars") not in rows
+    assert rows[("/events", "TextLog:text")] == 1
 
 
 @pytest.mark.slow

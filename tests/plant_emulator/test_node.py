@@ -19,13 +19,13 @@ import pytest
 from controllers.types import CylinderParams, ValveLayout
 from drivers import (
     BusPort,
+    CanProtocol,
     EmcyMonitor,
     Encoder,
     FrameRouter,
     NmtMaster,
     NmtState,
     PressureSensors,
-    Protocol,
     StatusWord,
     SyncProducer,
     ValveAmplifier,
@@ -51,7 +51,7 @@ class FakeClock:
 class Rig:
     """The rig's side: drivers' devices on a second virtual bus of the same channel."""
 
-    protocol: Protocol
+    protocol: CanProtocol
     port: BusPort
     router: FrameRouter
     sync: SyncProducer
@@ -107,7 +107,7 @@ def make_setup(layout: ValveLayout = ValveLayout.FIVE_PORT, initial: PlantState 
     channel = f"node-test-{next(_channels)}"
     node_bus = can.Bus(interface="virtual", channel=channel)
     rig_bus = can.Bus(interface="virtual", channel=channel)
-    protocol = Protocol()
+    protocol = CanProtocol()
     clock = FakeClock()
     plant = Plant(PlantParams(cylinder=CylinderParams(layout=layout)), initial)
     params = NodeParams(layout=layout, **node_kwargs)

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from controllers.types import Command, Reference, State, ValveLayout
+from logs.sink import MemorySink
 from rig.rig_io import DeviceReport, Sample
 
 
@@ -61,6 +62,9 @@ class FakeIO:
         self.spool = 0.0
         self.log.append(("safe", self.clock.now()))
 
+    def take_frames(self) -> tuple[()]:
+        return ()
+
     def close(self) -> DeviceReport:
         return DeviceReport()
 
@@ -92,23 +96,13 @@ class RampTrajectory:
 
 
 @dataclass
-class MemorySink:
-    cycles: list = field(default_factory=list)
-    events: list = field(default_factory=list)
-    stats: list = field(default_factory=list)
-    fail_after: int | None = None
+class FailingSink(MemorySink):
+    """A memory sink whose disk fills up after `fail_after` cycles."""
 
-    def write_cycle(self, record, frames=()) -> None:
-        self.cycles.append(record)
-
-    def write_event(self, event) -> None:
-        self.events.append(event)
-
-    def write_stats(self, stats) -> None:
-        self.stats.append(stats)
+    fail_after: int = 30
 
     @property
     def failed(self) -> str | None:
-        if self.fail_after is not None and len(self.cycles) >= self.fail_after:
+        if len(self.cycles) >= self.fail_after:
             return "writing runs/x.mcap failed: No space left on device"
         return None

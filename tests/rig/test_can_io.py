@@ -18,19 +18,16 @@ import can
 import pytest
 
 from drivers.device_side import DeviceSide, SetpointFrame
-from drivers.protocol import Protocol
+from drivers.protocol import CanProtocol
 from logs.record import LoopState
+from logs.sink import MemorySink
 from rig import build
 from rig.can_io import CanRig
 from rig.clock import WallClock
 from rig.config import RigConfig, load_config
 from rig.emulate import build_node, node_params, open_port
-from rig.loop import RigLoop, StopRequest
+from rig.loop import StopRequest
 from rig.rig_io import RigIOError
-from rig.run import can_rig
-from rig.safety import SafetySupervisor
-from rig.simulate import estimation_for_sensors
-from tests.rig.fakes import MemorySink
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "emulator-udp.yaml"
 _channels = itertools.count()
@@ -63,7 +60,7 @@ class Bystander:
 
     def __init__(self, config: RigConfig) -> None:
         self.bus = can.Bus(**config.can.bus_kwargs())
-        self.side = DeviceSide(Protocol())
+        self.side = DeviceSide(CanProtocol())
 
     def send(self, msg: can.Message) -> None:
         self.bus.send(msg)
@@ -98,7 +95,7 @@ def bystander(config: RigConfig) -> Iterator[Bystander]:
 
 @pytest.fixture
 def rig(config: RigConfig, emulator: Emulator) -> Iterator[CanRig]:
-    rig = can_rig(config)
+    rig = build.can_rig(config)
     rig.configure(time.perf_counter())
     rig.arm(time.perf_counter())
     yield rig
@@ -146,7 +143,7 @@ def test_a_silent_device_is_a_heartbeat_fault(rig: CanRig, emulator: Emulator) -
 
 
 def test_malformed_and_unknown_frames_are_counted_and_harmless(rig: CanRig, bystander: Bystander) -> None:
-    protocol = Protocol()
+    protocol = CanProtocol()
     bystander.send(can.Message(arbitration_id=protocol.ids.encoder, data=b"\x01\x02", is_extended_id=False))
     bystander.send(can.Message(arbitration_id=0x555, data=b"\x00", is_extended_id=False))
     cycle(rig, 3)
@@ -167,7 +164,7 @@ def test_make_safe_disables_every_valve_at_zero(rig: CanRig, bystander: Bystande
 
 def test_no_devices_is_one_line_naming_the_silent_nodes() -> None:
     config = virtual_config()
-    rig = can_rig(config)
+    rig = build.can_rig(config)
     rig.settings = replace(rig.settings, boot_timeout_s=0.2)
     with pytest.raises(RigIOError) as error:
         rig.configure(time.perf_counter())
@@ -180,13 +177,8 @@ def test_no_devices_is_one_line_naming_the_silent_nodes() -> None:
 def test_loop_over_can_trips_on_an_estop_frame_and_ends_with_the_valve_disabled() -> None:
     config = virtual_config("loop.period_s=0.004", "loop.sensor_wait_s=0.003", "safety.following_error_m=0.5")
     emulator, bystander = Emulator(config), Bystander(config)   # the emulator runs at the loop's period too
-    trajectory = build.trajectory(config)
     sink = MemorySink()
-    loop = RigLoop(
-        io=can_rig(config), clock=WallClock(), controller=build.controller(config), trajectory=trajectory,
-        estimation=estimation_for_sensors(config), safety=SafetySupervisor(build.safety_limits(config)),
-        settings=build.loop_settings(config, trajectory, 2.0), sink=sink, stop=StopRequest(),
-    )
+    loop = build.rig_loop(config, build.can_rig(config), WallClock(), sinks=[sink], stop=StopRequest(), duration_s=2.0)
     timer = threading.Timer(0.4, lambda: bystander.send(bystander.side.estop(source_node=0x05, reason=1)))
     timer.start()
     try:
@@ -206,7 +198,7 @@ def test_loop_over_can_trips_on_an_estop_frame_and_ends_with_the_valve_disabled(
 
 
 def test_reset_faults_clears_a_latched_estop_at_the_valve(rig: CanRig, bystander: Bystander, emulator: Emulator) -> None:
-    bystander.send(DeviceSide(Protocol()).estop(0x7F, 4))
+    bystander.send(DeviceSide(CanProtocol()).estop(0x7F, 4))
     cycle(rig, 3)
     assert all(v.safe_reason == "estop" for v in emulator.node.valves)
     rig.reset_faults()

@@ -7,12 +7,14 @@ from itertools import pairwise
 
 import pytest
 
+from controllers.types import Command
 from logs.record import LoopState
+from logs.sink import MemorySink
 from rig.clock import SimulatedClock
 from rig.estimation import TruthEstimation
 from rig.loop import LoopSettings, RigLoop, StopRequest, slots_missed
 from rig.safety import SafetyLimits, SafetySupervisor
-from tests.rig.fakes import FakeIO, MemorySink, ProportionalLaw, RampTrajectory
+from tests.rig.fakes import FailingSink, FakeIO, ProportionalLaw, RampTrajectory
 
 LIMITS = SafetyLimits(
     soft_limits_m=(-0.5, 0.5), braking_mps2=50.0, following_error_m=0.05, stale_cycles=5,
@@ -23,9 +25,10 @@ LIMITS = SafetyLimits(
 def make_loop(io=None, clock=None, trajectory=None, sink=None, stop=None, overrun_trip_after=0):
     clock = clock or SimulatedClock()
     io = io or FakeIO(clock)
-    settings = LoopSettings(period_s=1e-3, duration_s=0.1, sensor_wait_s=5e-4, overrun_trip_after=overrun_trip_after)
+    settings = LoopSettings(period_s=1e-3, duration_s=0.1, sensor_wait_s=5e-4, overrun_trip_after=overrun_trip_after,
+                            arm_fresh_cycles=3)
     loop = RigLoop(io, clock, ProportionalLaw(), trajectory or RampTrajectory(), TruthEstimation(),
-                   SafetySupervisor(LIMITS), settings, sink=sink, stop=stop)
+                   SafetySupervisor(LIMITS), settings, sinks=[sink] if sink else [], stop=stop)
     return loop, io
 
 
@@ -90,7 +93,7 @@ def test_trajectory_beyond_soft_limits_is_refused_before_start() -> None:
 
 
 def test_log_failure_trips_cleanly() -> None:
-    sink = MemorySink(fail_after=30)
+    sink = FailingSink(fail_after=30)
     result = make_loop(sink=sink)[0].run()
     assert "No space left" in result.trip and result.cycles == 30
 
@@ -186,3 +189,33 @@ def test_consecutive_overruns_trip_when_configured_and_are_counted_otherwise() -
     counting, _ = make_loop(io=OverrunningIO(clock), clock=clock)
     result = counting.run()
     assert result.trip is None and result.overruns == len(result.records) == 101
+
+
+def test_every_sink_gets_every_cycle_and_event_in_order() -> None:
+    first, second = MemorySink(), MemorySink()
+    clock = SimulatedClock()
+    loop = RigLoop(FakeIO(clock), clock, ProportionalLaw(), RampTrajectory(), TruthEstimation(), SafetySupervisor(LIMITS),
+                   LoopSettings(period_s=1e-3, duration_s=0.05, sensor_wait_s=5e-4, overrun_trip_after=0,
+                                arm_fresh_cycles=1), sinks=[first, second])
+    result = loop.run()
+    assert len(first.cycles) == result.cycles == 51
+    assert first.cycles == second.cycles == result.records
+    assert [e.message for e in first.events] == [e.message for e in second.events] == [e.message for e in result.events]
+
+
+class _ClippingLaw(ProportionalLaw):
+    """Asks for five times the valve's stroke; sends the stroke."""
+
+    def update(self, t, state, reference):
+        return Command((self.max_spool_m,), requested_m=(5 * self.max_spool_m,))
+
+
+def test_the_log_holds_the_requested_command_next_to_the_one_sent() -> None:
+    clock = SimulatedClock()
+    sink = MemorySink()
+    loop = RigLoop(FakeIO(clock), clock, _ClippingLaw(), RampTrajectory(), TruthEstimation(), SafetySupervisor(LIMITS),
+                   LoopSettings(period_s=1e-3, duration_s=0.01, sensor_wait_s=5e-4, overrun_trip_after=0,
+                                arm_fresh_cycles=1), sinks=[sink])
+    loop.run()
+    record = sink.cycles[0]
+    assert record.command_a_m == pytest.approx(5e-3) and record.sent_a_m == pytest.approx(1e-3)

@@ -30,10 +30,10 @@ CLIENT = r"""
 import json, statistics, sys, time
 from controllers.types import ValveLayout
 from drivers import (BusPort, EmcyMonitor, Encoder, FrameRouter, HeartbeatMonitor, HeartbeatProducer, NmtMaster,
-                     NmtState, PressureSensors, Protocol, SyncProducer, ValveAmplifier, open_bus)
+                     NmtState, PressureSensors, CanProtocol, SyncProducer, ValveAmplifier, open_bus)
 settings, period, heartbeat_timeout = json.loads(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
 layout = ValveLayout.FIVE_PORT
-protocol = Protocol()
+protocol = CanProtocol()
 
 
 port = BusPort(open_bus(settings), own_ids=protocol.rig_tx_ids(layout))

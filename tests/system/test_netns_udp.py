@@ -18,10 +18,10 @@ ROOT = Path(__file__).resolve().parents[2]
 DEVICE_PEER = """
 import json, sys, time
 from controllers.types import ValveLayout
-from drivers import BusPort, DeviceSide, Protocol, open_bus
+from drivers import BusPort, DeviceSide, CanProtocol, open_bus
 from drivers.device_side import NmtFrame, SyncFrame
 settings = json.loads(sys.argv[1])
-protocol = Protocol(); side = DeviceSide(protocol)
+protocol = CanProtocol(); side = DeviceSide(protocol)
 port = BusPort(open_bus(settings), own_ids=protocol.device_tx_ids(ValveLayout.FIVE_PORT))
 print("ready", flush=True)
 deadline = time.monotonic() + 20
@@ -40,9 +40,9 @@ print(json.dumps({"own_filtered": port.health.own_filtered}), flush=True)
 RIG_PEER = """
 import json, sys, time
 from controllers.types import ValveLayout
-from drivers import BusPort, Encoder, FrameRouter, NmtMaster, PressureSensors, Protocol, SyncProducer, open_bus
+from drivers import BusPort, Encoder, FrameRouter, NmtMaster, PressureSensors, CanProtocol, SyncProducer, open_bus
 settings = json.loads(sys.argv[1])
-protocol = Protocol()
+protocol = CanProtocol()
 port = BusPort(open_bus(settings), own_ids=protocol.rig_tx_ids(ValveLayout.FIVE_PORT))
 router = FrameRouter(protocol, port.health)
 encoder, pressures = Encoder(protocol), PressureSensors(protocol)

@@ -117,9 +117,9 @@ def test_lockstep_run_matches_the_simulation(netns: NetNs, tmp_path: Path, sets:
 
 def last_valve_command(log: Path) -> tuple[int, float]:
     """Control word and setpoint of the last valve setpoint frame the rig sent."""
-    from drivers.protocol import Protocol
+    from drivers.protocol import CanProtocol
 
-    protocol = Protocol()
+    protocol = CanProtocol()
     run = read_run(log)
     setpoint_id = protocol.ids.valve_setpoint[0]
     sent = [f for f in run.frames.to_can_frames() if f.arbitration_id == setpoint_id and not f.is_rx]
