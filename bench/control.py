@@ -122,10 +122,6 @@ def _timed(config) -> Outcome:
             costs.append(time.perf_counter() - start)
             return command
 
-        @property
-        def requested_spool_m(self):
-            return getattr(controller, "requested_spool_m", (math.nan,))
-
     original = build.controller
     build.controller = lambda _config: Timed()
     try:

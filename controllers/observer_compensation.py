@@ -65,7 +65,7 @@ class HoldParams:
 
 
 class ObserverCompensation:
-    """Wraps a law that takes State.friction_n; exposes requested_spool_m like the laws."""
+    """Wraps a law that takes State.friction_n; its Command carries the inner law's requested command."""
 
     def __init__(self, inner: Controller, cylinder: CylinderParams, observer: ForceObserver,
                  hold: HoldParams = HoldParams(), settle_gains: tuple[float, float, float] | None = None) -> None:
@@ -95,7 +95,6 @@ class ObserverCompensation:
         self.mode = Mode.TRACK
         self._direction = 0.0
         self._release_until = -math.inf
-        self.requested_spool_m: tuple[float, ...] = (0.0,) * self.layout.valve_count
 
     def update(self, t: float, state: State, reference: Reference) -> Command:
         x1, v, a, d = self.observer.update(t, state.x1, state.x3, state.x4)
@@ -110,8 +109,9 @@ class ObserverCompensation:
         elif self._extra_gains is not None and not self._reference_moves(reference):
             reference = self._stiffer(estimated, reference)
         command = self.inner.update(t, estimated, reference)
-        self.requested_spool_m = getattr(self.inner, "requested_spool_m", command.spool_m)
-        return Command(command.spool_m, breakaway=True) if mode is Mode.BREAKAWAY else command
+        if mode is Mode.BREAKAWAY:
+            return Command(command.spool_m, breakaway=True, requested_m=command.requested_m)
+        return command
 
     def _reference_moves(self, reference: Reference) -> bool:
         h = self.hold
