@@ -24,6 +24,8 @@ class FaultParams:
     noisy_pressure_pa: extra Gaussian noise (std) on every pressure reading.
     stuck_valve_after_s: every valve spool freezes where it is.
     heartbeat_silence_after_s: the devices stop sending heartbeats (PDOs go on).
+    reversed_valve: the valve is wired the other way round (A and B swapped): the
+        spool moves opposite to every setpoint (a commissioning error to catch).
     """
 
     drop_rate: float = 0.0
@@ -32,6 +34,7 @@ class FaultParams:
     noisy_pressure_pa: float = 0.0
     stuck_valve_after_s: float | None = None
     heartbeat_silence_after_s: float | None = None
+    reversed_valve: bool = False
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -59,6 +62,8 @@ class FaultParams:
         for name in ("stuck_encoder_after_s", "stuck_valve_after_s", "heartbeat_silence_after_s"):
             if getattr(self, name) is not None:
                 active.append(f"{name}={getattr(self, name):g}")
+        if self.reversed_valve:
+            active.append("reversed_valve")
         return " ".join(active) or "none"
 
 

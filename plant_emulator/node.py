@@ -217,7 +217,8 @@ class EmulatorNode:
         return 0.0 if self._started_s is None else now - self._started_s
 
     def commands(self) -> tuple[float, ...]:
-        return tuple(valve.command_m for valve in self.valves) or (0.0,) * self.params.layout.valve_count
+        sign = -1.0 if self.params.faults.reversed_valve else 1.0   # reversed: A and B swapped, the spool goes the other way
+        return tuple(sign * valve.command_m for valve in self.valves) or (0.0,) * self.params.layout.valve_count
 
     def advance_to(self, now_s: float) -> None:
         """Real time: integrate the model up to wall time now_s with the valves' current commands."""

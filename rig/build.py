@@ -17,6 +17,7 @@ from controllers.observer import ForceObserverParams, observer_bandwidth
 from controllers.pid import PidParams, pid_bandwidth
 from controllers.registry import ControllerSettings, build_controller, build_trajectory
 from controllers.types import Controller, CylinderParams, Trajectory, ValveLayout
+from controllers.valve_compensation import ValveCompensation, ValveCompensationParams
 from logs.sink import Sink
 from plant_emulator.friction import FrictionParams
 from plant_emulator.model import PlantParams, PlantState
@@ -117,9 +118,16 @@ def controller(config: cfg.RigConfig) -> Controller:
         estimator=estimator_params(config),
     )
     try:
-        return build_controller(c.name, cylinder_params(config.plant), settings)
+        law = build_controller(c.name, cylinder_params(config.plant), settings)
     except ValueError as exc:
         raise ConfigError(f"controller.name: {exc}") from None
+    return with_valve_compensation(law, config.plant.valve)
+
+
+def with_valve_compensation(law: Controller, valve: cfg.Valve) -> Controller:
+    """The valve's known null offset and dead band (plant.valve.*, from rig commission) taken out of the command."""
+    params = ValveCompensationParams(null_offset_m=valve.null_offset_m, dead_band_m=valve.dead_band_m)
+    return ValveCompensation(law, params) if params.active else law
 
 
 def pid_params(config: cfg.RigConfig) -> PidParams:
@@ -242,7 +250,7 @@ def simulated_rig(config: cfg.RigConfig, duration_s: float | None = None) -> Sim
         sensors = SensorModel(sensor_params(config.emulator.sensors))
     return SimulatedRig(
         plant, sensors,
-        encoder_zero_counts=config.emulator.sensors.encoder_zero_counts,
+        encoder_zero_counts=config.calibration.encoder_zero_counts,   # the rig's belief, as on a bus
         encoder_resolution_m=config.emulator.sensors.encoder_resolution_m,
     )
 

@@ -117,6 +117,8 @@ def _parser() -> argparse.ArgumentParser:
             p.add_argument("config", help="rig config (YAML), e.g. configs/paper.yaml")
             p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                            help="override a config key (repeatable), e.g. --set controller.name=eq19")
+            p.add_argument("--calibration", metavar="PATH",
+                           help="calibration overlay from rig commission, merged over the config before --set")
         p.set_defaults(handler=handler)
         return p
 
@@ -131,6 +133,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--log", metavar="OUT.mcap", help="write the run's MCAP log here (default: logging.directory)")
     p.add_argument("--no-log", action="store_true", help="write no log")
     p.add_argument("--rerun", action="store_true", help="stream live to a Rerun viewer on 127.0.0.1")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    p = add("commission", _commission, "commission a cylinder: bus, sensors, valve, stroke, friction, tune (or all)")
+    p.add_argument("step", help="bus | sensors | valve | stroke | friction | tune | all")
+    p.add_argument("--yes", action="store_true", help="do not ask before moving the piston (unattended runs, CI)")
+    p.add_argument("--report", metavar="DIR", help="write a report page with tables and plots of each step here")
+    p.add_argument("--sim", action="store_true",
+                   help="commission the in-process model (plant.* with emulator.plant.*, modelled sensors) instead of the bus")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
     p = add("emulate", _emulate, "impersonate the rig's devices on the CAN bus (plant emulator)")
@@ -173,7 +183,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from rig.config import load_config
     from rig.simulate import simulate
 
-    config = load_config(args.config, args.overrides)
+    config = load_config(args.config, args.overrides, args.calibration)
     _warn_widened(config)
     outcome = simulate(config, log_path=args.log, write_log=not args.no_log)
     _print_summary(outcome.summary, args.json)
@@ -188,7 +198,7 @@ def _run(args: argparse.Namespace) -> int:
     from rig.run import run
 
     duration_s = check_duration(args.duration)
-    config = load_config(args.config, args.overrides)
+    config = load_config(args.config, args.overrides, args.calibration)
     _warn_widened(config)
     outcome = run(config, duration_s=duration_s, log_path=args.log, write_log=not args.no_log,
                   live_view=args.rerun, progress=not (args.quiet or args.json), restore_signals=False)
@@ -197,6 +207,12 @@ def _run(args: argparse.Namespace) -> int:
         print(f"rig run: TRIP: {outcome.trip}", file=sys.stderr)
         return 1
     return 0
+
+
+def _commission(args: argparse.Namespace) -> int:
+    from rig.commission.cli import commission_command
+
+    return commission_command(args)
 
 
 def _emulate(args: argparse.Namespace) -> int:

@@ -226,6 +226,7 @@ class Faults(_Section):
     noisy_pressure_pa: float = Field(0.0, ge=0, le=1e6)
     stuck_valve_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
     heartbeat_silence_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
+    reversed_valve: bool = False                   # valve wired the other way round (A and B swapped)
     seed: int = Field(0, ge=0, le=2**32 - 1)       # the drop and extra-noise draws (reproducible runs)
 
 
@@ -576,6 +577,9 @@ class RigConfig(_Section):
     calibration: Calibration = Calibration()
     logging: Logging = Logging()
     simulate: Simulate = Simulate()
+    # What `rig commission` measured behind a calibration overlay (noise, fit residuals, dates,
+    # device identities): carried into every log with the config, never read by the loop.
+    commissioning: dict[str, Any] = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _limits_inside_cylinder(self) -> RigConfig:
@@ -644,11 +648,18 @@ def check_duration(duration_s: Any, key: str = "--duration") -> float | None:
 # ------------------------------------------------------------------ loading
 
 
-def load_config(path: str | Path | None, overrides: list[str] | None = None) -> RigConfig:
-    """Read YAML (or defaults when path is None), apply KEY=VALUE overrides, validate."""
+def load_config(path: str | Path | None, overrides: list[str] | None = None,
+                calibration: str | Path | None = None) -> RigConfig:
+    """Read YAML (or defaults when path is None), merge a calibration overlay, apply KEY=VALUE overrides, validate.
+
+    The calibration file (`rig commission` writes it) is an overlay in the config's own
+    nested key names, merged over the config before the --set overrides.
+    """
     raw: dict[str, Any] = {}
     if path is not None:
         raw = _read_yaml(Path(path))
+    if calibration is not None:
+        raw = _deep_merge(raw, _read_yaml(Path(calibration)))
     for item in overrides or []:
         _apply_override(raw, item)
     config = _validate(RigConfig, raw)

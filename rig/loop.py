@@ -134,7 +134,8 @@ class RigLoop:
         if trip is not None:
             self._set_state(LoopState.FAULT, trip, kind="trip", level=EventLevel.ERROR)
         else:
-            self._set_state(LoopState.STOP, "trajectory complete")
+            done = "motion complete" if getattr(self.controller, "finished", False) else "trajectory complete"
+            self._set_state(LoopState.STOP, done)
         return LoopResult(
             records=self.records, events=self.events, trip=trip, final_state=self.state,
             cycles=len(self.records), overruns=self._overruns, wall_s=time.perf_counter() - wall_start,
@@ -224,6 +225,8 @@ class RigLoop:
                 trip = f"{consecutive_overruns} consecutive overruns (loop.overrun_trip_after = {settings.overrun_trip_after})"
             if trip is not None:
                 return trip
+            if getattr(self.controller, "finished", False):
+                break   # a commissioning motion that has what it came for ends the run early
             k += 1
         return None
 

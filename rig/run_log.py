@@ -36,9 +36,14 @@ def log_path_for(config: RigConfig, mode: str, explicit: str | Path | None) -> P
     return path
 
 
+def calibration_record(config: RigConfig) -> dict:
+    """What the log carries as its calibration: the rig-side section and the commissioning measurements."""
+    return {**config.calibration.model_dump(), "commissioning": config.commissioning}
+
+
 def open_run_log(config: RigConfig, path: Path, mode: str, in_process: bool):
     return open_log_writer(
-        path, config_to_yaml(config), config.calibration.model_dump(), software_version(),
+        path, config_to_yaml(config), calibration_record(config), software_version(),
         {"mode": mode, "controller": config.controller.name, "layout": config.plant.valve.layout},
         in_process=in_process,
     )

@@ -1,0 +1,1 @@
+"""`rig commission CONFIG STEP|all`: from "wired up" to "tracking", through the ordinary loop and safety."""

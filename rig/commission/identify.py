@@ -1,0 +1,230 @@
+"""Identification maths on recorded cycles: pure functions of numpy arrays (no I/O).
+
+Everything is estimated from what the rig measures (encoder position, chamber
+pressures, the commands it sent), never from the plant's parameters:
+
+- noise: encoder and pressure standard deviations with the valve disabled;
+- valve: the dead band's edges are where chamber A's pressure starts to change
+  on a command staircase with the piston held against an end stop;
+- breakaway: the net pressure force Aa pA - Ab pB at the last sample before the
+  piston leaves its rest position (static friction);
+- Coulomb and viscous: F = Fc sign(v) + Kf v fitted to the mean force of
+  constant-velocity runs;
+- mass: the measured force drives M x'' = F - Kf x' - Fc sign(x'), integrated over
+  the step response and fitted to the measured position with scipy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+# --------------------------------------------------------------------------- noise
+
+
+@dataclass(frozen=True)
+class Noise:
+    encoder_std_counts: float
+    encoder_span_counts: float
+    pressure_std_pa: dict[str, float]
+    pressure_mean_pa: dict[str, float]
+
+
+def noise_levels(position_m: np.ndarray, pressures_pa: dict[str, np.ndarray], resolution_m: float) -> Noise:
+    """Standard deviations about a straight line (a slow drift is not noise)."""
+    counts = position_m / resolution_m
+    return Noise(
+        encoder_std_counts=_detrended_std(counts),
+        encoder_span_counts=float(np.nanmax(counts) - np.nanmin(counts)) if counts.size else math.nan,
+        pressure_std_pa={name: _detrended_std(p) for name, p in pressures_pa.items()},
+        pressure_mean_pa={name: float(np.nanmean(p)) for name, p in pressures_pa.items()},
+    )
+
+
+def still_prefix(position_m: np.ndarray, tolerance_m: float) -> int:
+    """How many leading samples stay within tolerance of the first ones (before a creep)."""
+    ok = np.isfinite(position_m)
+    if ok.sum() < 3:
+        return 0
+    start = float(np.median(position_m[ok][:10]))
+    away = np.nonzero(ok & (np.abs(position_m - start) > tolerance_m))[0]
+    return int(away[0]) if away.size else int(position_m.size)
+
+
+def _detrended_std(y: np.ndarray) -> float:
+    y = y[np.isfinite(y)]
+    if y.size < 3:
+        return math.nan
+    t = np.arange(y.size, dtype=float)
+    slope, intercept = np.polyfit(t, y, 1)
+    return float(np.std(y - (slope * t + intercept), ddof=2))
+
+
+def rate_threshold(pressure_std_pa: float, samples: int, period_s: float, sigmas: float = 6.0) -> float:
+    """The smallest pressure rate a least-squares slope over `samples` distinguishes from noise."""
+    n = max(samples, 3)
+    slope_std = pressure_std_pa * math.sqrt(12.0 / (n * (n * n - 1))) / period_s
+    return max(sigmas * slope_std, 2.0e3)   # 2 kPa/s: well below any opening's flow, above drift
+
+
+# --------------------------------------------------------------------------- valve
+
+
+def band_edge(rates: list[tuple[float, float]], sign: float, threshold: float, back_levels: int = 6) -> float | None:
+    """The command where chamber A's pressure rate leaves zero, on the side `sign`.
+
+    rates: (command, rate) in staircase order (ascending for sign +1, descending for -1).
+    Beyond the edge the rate grows linearly with the opening: a line through the first
+    active levels, extrapolated to zero rate. The threshold makes the first active level
+    late by up to a few steps for a slow exhaust, so the line may reach back `back_levels`
+    quiet levels (no further: a curved rate must not extrapolate into the band).
+    """
+    active = [i for i, (_, r) in enumerate(rates) if r * sign > threshold]
+    if not active:
+        return None
+    first = active[0]
+    # The first level of a run of active ones, so that an early blip does not count.
+    for i in active:
+        if all(j in active for j in range(i, min(i + 3, len(rates)))):
+            first = i
+            break
+    upper = rates[first][0]
+    lower = rates[max(0, first - back_levels)][0]
+    fit = [rates[i] for i in range(first, min(first + 3, len(rates))) if rates[i][1] * sign > threshold]
+    if len(fit) >= 2:
+        commands = np.array([c for c, _ in fit])
+        values = np.array([r for _, r in fit])
+        slope, intercept = np.polyfit(commands, values, 1)
+        if slope * sign > 0:
+            edge = -intercept / slope
+            lo, hi = min(lower, upper), max(lower, upper)
+            return float(min(hi, max(lo, edge)))
+    return 0.5 * (lower + upper)
+
+
+def null_and_band(upper_edge: float, lower_edge: float) -> tuple[float, float]:
+    """Null offset (spool minus command at rest) and dead band from the band's two edges."""
+    centre = 0.5 * (upper_edge + lower_edge)
+    return -centre, max(0.0, 0.5 * (upper_edge - lower_edge))
+
+
+# --------------------------------------------------------------------------- breakaway
+
+
+@dataclass(frozen=True)
+class Breakaway:
+    force_n: float
+    position_m: float
+    t_s: float
+    index: int
+
+
+def breakaway(t: np.ndarray, x: np.ndarray, force: np.ndarray, resolution_m: float,
+              threshold_m: float) -> Breakaway | None:
+    """The net force when the piston left its rest position (None if it never did).
+
+    Motion is a departure of more than threshold_m from the rest position (the first
+    samples); the breakaway instant is the last sample within one count of rest before it.
+    """
+    ok = np.isfinite(x) & np.isfinite(force)
+    if ok.sum() < 10:
+        return None
+    t, x, force = t[ok], x[ok], force[ok]
+    rest = float(np.median(x[: max(3, min(20, x.size // 10))]))
+    moved = np.nonzero(np.abs(x - rest) > threshold_m)[0]
+    if moved.size == 0:
+        return None
+    i = int(moved[0])
+    while i > 0 and abs(x[i] - rest) > 0.75 * resolution_m:
+        i -= 1
+    window = force[max(0, i - 4): i + 1]
+    return Breakaway(force_n=float(np.mean(window)), position_m=rest, t_s=float(t[i]), index=i)
+
+
+# --------------------------------------------------------------------------- Coulomb, viscous
+
+
+@dataclass(frozen=True)
+class FrictionFit:
+    coulomb_n: float
+    viscous_nspm: float
+    residual_rms_n: float
+    points: list[tuple[float, float]]
+
+
+def fit_coulomb_viscous(points: list[tuple[float, float]]) -> FrictionFit:
+    """Least squares of F = Fc sign(v) + Kf v over (mean velocity, mean force) points."""
+    if len(points) < 3:
+        raise ValueError("need at least three constant-velocity runs")
+    v = np.array([p[0] for p in points])
+    f = np.array([p[1] for p in points])
+    design = np.column_stack([np.sign(v), v])
+    (fc, kf), *_ = np.linalg.lstsq(design, f, rcond=None)
+    residual = f - design @ np.array([fc, kf])
+    return FrictionFit(float(fc), float(kf), float(np.sqrt(np.mean(residual**2))), points)
+
+
+def steady_mean(v: np.ndarray, force: np.ndarray, accel: np.ndarray, select: np.ndarray) -> tuple[float, float] | None:
+    """Mean velocity and force over the selected samples (a constant-velocity stretch)."""
+    keep = select & np.isfinite(v) & np.isfinite(force)
+    if keep.sum() < 20:
+        return None
+    return float(np.mean(v[keep])), float(np.mean(force[keep]))
+
+
+# --------------------------------------------------------------------------- mass
+
+
+@dataclass(frozen=True)
+class MassFit:
+    mass_kg: float
+    residual_rms_m: float
+    t_s: np.ndarray
+    measured_m: np.ndarray
+    model_m: np.ndarray
+
+
+def simulate_response(t: np.ndarray, force: np.ndarray, mass_kg: float, coulomb_n: float, viscous_nspm: float,
+                      x0: float, v0: float = 0.0) -> np.ndarray:
+    """Position of a mass driven by the measured force against Coulomb and viscous friction.
+
+    Semi-implicit Euler on the sample grid; a mass that slows to rest with the force below
+    Coulomb friction stays at rest (it sticks), as the piston does.
+    """
+    x = np.empty_like(t)
+    x[0], v = x0, v0
+    for k in range(1, t.size):
+        dt = t[k] - t[k - 1]
+        f = force[k - 1]
+        if v == 0.0 and abs(f) <= coulomb_n:
+            accel = 0.0
+        else:
+            direction = math.copysign(1.0, v if v != 0.0 else f)
+            accel = (f - viscous_nspm * v - coulomb_n * direction) / mass_kg
+        v_new = v + accel * dt
+        if v != 0.0 and v_new * v < 0.0:
+            v_new = 0.0   # friction stops it; it does not push it backwards
+        v = v_new
+        x[k] = x[k - 1] + v * dt
+    return x
+
+
+def fit_mass(t: np.ndarray, x: np.ndarray, force: np.ndarray, coulomb_n: float, viscous_nspm: float,
+             mass_guess_kg: float) -> MassFit:
+    """The moving mass that makes the force-driven model follow the measured step response."""
+    ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(force)
+    t, x, force = t[ok], x[ok], force[ok]
+    if t.size < 20:
+        raise ValueError("step response too short to fit a mass")
+
+    def residual(theta: np.ndarray) -> np.ndarray:
+        return simulate_response(t, force, math.exp(theta[0]), coulomb_n, viscous_nspm, x[0]) - x
+
+    guess = math.log(max(mass_guess_kg, 1e-3))
+    solution = least_squares(residual, x0=[guess], bounds=([guess - 3.0], [guess + 3.0]), x_scale=[0.3])
+    mass = math.exp(float(solution.x[0]))
+    model = simulate_response(t, force, mass, coulomb_n, viscous_nspm, x[0])
+    return MassFit(mass, float(np.sqrt(np.mean((model - x) ** 2))), t, x, model)
