@@ -127,7 +127,7 @@ class Session:
                                 sensor_wait_s=config.loop.sensor_wait_s,
                                 overrun_trip_after=config.loop.overrun_trip_after,
                                 arm_fresh_cycles=config.loop.arm_fresh_cycles)
-        io = self.io()
+        io = _FaultResetOnStart(self.io())
         if not arm_valve:
             io = _ValveDisabled(io)
         lockstep = self.sim or self._io_factory is not None or config.loop.lockstep
@@ -195,6 +195,24 @@ class _ControllerRun:
         return self.controller.update(t, state, reference)
 
 
+class _FaultResetOnStart:
+    """Each motion is a run of its own: between two, the valve misses the rig's heartbeat and latches
+    its safe position, so every motion starts with a fault reset after bring-up (as a second rig run would)."""
+
+    def __init__(self, io: RigIO) -> None:
+        self._io = io
+        self.valve_count = io.valve_count
+
+    def configure(self, now_s: float) -> None:
+        self._io.configure(now_s)
+        reset = getattr(self._io, "reset_faults", None)
+        if reset is not None:
+            reset()
+
+    def __getattr__(self, name: str):
+        return getattr(self._io, name)
+
+
 class _ValveDisabled:
     """The devices with the valve amplifier left disabled (the sensors step): nothing is commanded."""
 
@@ -207,6 +225,13 @@ class _ValveDisabled:
 
     def send(self, spool_m: tuple[float, ...], now_s: float) -> None:
         pass
+
+    def fault(self, now_s: float) -> str | None:
+        reason = self._io.fault(now_s)
+        # A disabled amplifier reports its safe position: here that is the point, not a fault.
+        if reason is not None and reason.endswith(")") and "reports safe position" in reason:
+            return None
+        return reason
 
     def __getattr__(self, name: str):
         return getattr(self._io, name)

@@ -51,7 +51,8 @@ class Settings:
     sensors_s: float = 0.5
     supply_tolerance: float = 0.15          # of (supply - exhaust): how far the supply may read off
     encoder_steady_counts: float = 20.0     # span allowed with the valve disabled
-    approach_speed_mps: float = 0.05
+    approach_speed_mps: float = 0.08       # towards end stops (slow: the stop is met at this speed)
+    move_speed_mps: float = 0.25           # positioning moves between tests, inside the soft limits
     move_kp: float = 0.1                    # moves: opening per velocity error, fraction of max_spool_m per m/s
     move_ki: float = 1.0                    # its integral, fraction of max_spool_m per (m/s) s
     move_opening_limit: float = 0.4         # fraction of max_spool_m
@@ -66,12 +67,14 @@ class Settings:
     soft_limit_margin: float = 0.03         # of the usable stroke, at each end
     soft_limit_margin_min_m: float = 0.005
     breakaway_positions: int = 3
-    breakaway_opening: float = 0.02         # fraction of max_spool_m beyond the dead band
+    breakaway_opening: float = 0.03         # fraction of max_spool_m beyond the dead band
     breakaway_travel_m: float = 0.5e-3
-    speeds_mps: tuple[float, ...] = (0.1, 0.2, 0.35)
+    speeds_mps: tuple[float, ...] = (0.15, 0.3, 0.5)
+    speed_run_span: float = 0.7             # constant-velocity runs over this share of the soft range
     step_opening: float = 0.12              # fraction of max_spool_m
     step_travel: float = 0.3                # fraction of the usable stroke
-    poles: tuple[float, ...] = (8.0, 12.0, 15.0, 20.0, 25.0, 30.0)
+    poles: tuple[float, ...] = (10.0, 15.0, 20.0, 25.0, 30.0)
+    compensations: tuple[Any, ...] = (False, "paper", "observer")   # controller.friction_compensation tried
     spool_headroom: float = 0.9             # proposed poles keep |command| below this of max_spool_m
 
     @classmethod
@@ -84,8 +87,9 @@ class Settings:
                                   f"(known: {', '.join(sorted(known))})")
         if "speeds_mps" in given:
             given["speeds_mps"] = tuple(given["speeds_mps"])
-        if "poles" in given:
-            given["poles"] = tuple(given["poles"])
+        for name in ("poles", "compensations"):
+            if name in given:
+                given[name] = tuple(given[name])
         return cls(**given)
 
 
@@ -213,7 +217,7 @@ def step_bus(session: Session, settings: Settings) -> StepResult:
     io = session.io()
     try:
         io.configure(0.0)     # NMT start and every device's heartbeat, or one line naming the silent ones
-        states = {r: io.heartbeats.status(r).state.name for r in roles}
+        states = {r: _state_name(io.heartbeats.status(r).state) for r in roles}
     except Exception as exc:
         io.make_safe()
         io.close()
@@ -225,6 +229,15 @@ def step_bus(session: Session, settings: Settings) -> StepResult:
     result.measurements = {"devices": {r: {"node": getattr(nodes, r), "state": states[r]} for r in roles},
                            "frames_bad": report.frames_bad}
     return result
+
+
+def _state_name(state) -> str:
+    from drivers.protocol import NmtState
+
+    try:
+        return NmtState(int(state)).name.lower()
+    except (ValueError, TypeError):
+        return str(state)
 
 
 # --------------------------------------------------------------------------- sensors
@@ -397,7 +410,7 @@ def step_stroke(session: Session, settings: Settings) -> StepResult:
         raise CommissionError(f"stroke: the encoder moved {usable * 1e3:.2f} mm between the end stops: the encoder does "
                               "not change (or the piston is blocked)")
     centre = 0.5 * (positive + negative)
-    run_c = _move_to(session, "stroke", centre, settings.approach_speed_mps * 2, "to-centre", limits=_wide_limits(config))
+    run_c = _move_to(session, "stroke", centre, settings.move_speed_mps, "to-centre", limits=_wide_limits(config))
     resolution = session.resolution_m
     zero = config.calibration.encoder_zero_counts + int(round(centre / resolution))
     margin = max(settings.soft_limit_margin * usable, settings.soft_limit_margin_min_m)
@@ -438,7 +451,7 @@ def step_friction(session: Session, settings: Settings) -> StepResult:
     breakaways: list[tuple[float, float, float]] = []     # (position, +force, -force)
     plot_series = []
     for i, target in enumerate(positions):
-        _move_to(session, "friction", float(target), settings.approach_speed_mps * 2, f"to-{i}")
+        _move_to(session, "friction", float(target), settings.move_speed_mps, f"to-{i}")
         forces = []
         for sign in (+1.0, -1.0):
             session.run_motion("friction", f"settle-{i}", Hold(session.layout, _valve(session.config), 0.3))
@@ -463,9 +476,10 @@ def step_friction(session: Session, settings: Settings) -> StepResult:
     result.plots.append(Plot("breakaway ramps: net pressure force", "t [s]", "F [N]", plot_series))
 
     # Constant-velocity runs, both ways, over the middle of the stroke.
-    start, end = lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)
+    margin = 0.5 * (1.0 - settings.speed_run_span) * (hi - lo)
+    start, end = lo + margin, hi - margin
     points: list[tuple[float, float]] = []
-    _move_to(session, "friction", start, settings.approach_speed_mps * 2, "to-start")
+    _move_to(session, "friction", start, settings.move_speed_mps, "to-start")
     for speed in settings.speeds_mps:
         for target in (end, start):
             run = _move_to(session, "friction", target, speed, f"v{speed:g}-to-{target:+.2f}")
@@ -486,7 +500,7 @@ def step_friction(session: Session, settings: Settings) -> StepResult:
 
     # Step response: a larger opening from rest, the measured force driving the fitted mass.
     step_start = lo + 0.15 * (hi - lo)
-    _move_to(session, "friction", step_start, settings.approach_speed_mps * 2, "to-step")
+    _move_to(session, "friction", step_start, settings.move_speed_mps, "to-step")
     session.run_motion("friction", "settle-step", Hold(session.layout, _valve(session.config), 0.3))
     step = ConstantOpening(session.layout, _valve(session.config), settings.step_opening * max_spool,
                            settings.step_travel * (hi - lo), timeout_s=2.0, coast_s=0.5)
@@ -578,14 +592,15 @@ def step_tune(session: Session, settings: Settings) -> StepResult:
     noise = _noise_pa(config) if config.commissioning.get("sensors") else config.emulator.sensors.pressure_noise_pa
     candidates = []
     for pole in settings.poles:
-        for compensation in (False, True):
+        for compensation in settings.compensations:
             trial = _trial_config(config, trajectory, pole, compensation, noise)
             outcome = simulate(trial)
             s = outcome.summary
-            peak = float(np.nanmax(np.abs(outcome.result and [r.command_a_m for r in outcome.result.records] or [0.0])))
+            # The paper's compensation opens the valve fully at breakaway by design: judge the rest.
+            commands = [abs(r.command_a_m) for r in outcome.result.records if not r.breakaway]
             candidates.append({"pole": pole, "friction_compensation": compensation, "trip": outcome.trip,
                                "max_error_m": s["max_abs_error_m"], "rms_error_m": s["rms_error_m"],
-                               "peak_command_m": peak})
+                               "peak_command_m": float(np.nanmax(commands)) if commands else math.nan})
     fit = [c for c in candidates if c["trip"] is None and c["peak_command_m"] <= settings.spool_headroom * max_spool
            and math.isfinite(c["max_error_m"])]
     if not fit:
@@ -597,7 +612,7 @@ def step_tune(session: Session, settings: Settings) -> StepResult:
     bandwidth = float(min(max(8.0 * pole, 60.0), 0.4 / config.loop.period_s))
     result.tables.append(("candidates (identified plant, simulated)", ["pole [rad/s]", "friction comp.", "max |e| [mm]",
                                                                          "rms e [mm]", "peak |u| [% of max]", "trip"],
-                          [[f"-{c['pole']:g} (x3)", "on" if c["friction_compensation"] else "off",
+                          [[f"-{c['pole']:g} (x3)", c["friction_compensation"] or "off",
                             f"{c['max_error_m'] * 1e3:.2f}", f"{c['rms_error_m'] * 1e3:.2f}",
                             f"{c['peak_command_m'] / max_spool * 100:.0f}", c["trip"] or ""] for c in candidates]))
     overlay = {"controller": {"poles": [-pole] * 3, "friction_compensation": best["friction_compensation"]},
@@ -607,7 +622,7 @@ def step_tune(session: Session, settings: Settings) -> StepResult:
     session.confirm(f"tune: the piston moves to {start:+.3f} m, then follows the paper's cosine "
                     f"{start:+.3f} -> {trajectory['offset_m'] + trajectory['amplitude_m']:+.3f} m in 2 s "
                     f"with {config.controller.name}, poles -{pole:g}")
-    _move_to(session, "tune", start, settings.approach_speed_mps * 2, "to-start")
+    _move_to(session, "tune", start, settings.move_speed_mps, "to-start")
     verify_config = _merge_config(config, {**overlay, "trajectory": trajectory})
     run = session.run_controller("tune", "verification", verify_config)
     c = run.columns
