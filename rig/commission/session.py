@@ -26,11 +26,11 @@ from rig import build
 from rig.clock import SimulatedClock, WallClock
 from rig.config import ConfigError, RigConfig
 from rig.loop import LoopSettings, RigLoop, StopRequest
+from rig.outcome import records_to_columns
 from rig.rig_io import RigIO
 from rig.run_log import log_path_for, open_run_log
 from rig.safety import SafetySupervisor
 from rig.sim_io import SimulatedRig
-from rig.outcome import records_to_columns
 
 Columns = dict[str, np.ndarray]
 
