@@ -16,7 +16,7 @@ import numpy as np
 
 @dataclass(frozen=True, slots=True)
 class FaultParams:
-    """Faults to inject (times in seconds from the emulator's start; None = never).
+    """Faults to inject (times in seconds of model time, from the rig's arming on; None = never).
 
     drop_rate: probability that each sensor frame (encoder, pressures, valve status) is not sent.
     latency_s: every sensor frame leaves this long after its SYNC was handled.

@@ -429,7 +429,9 @@ class EmulatorNode:
                 self._frames_ready = False
 
     def _send_heartbeats(self, now: float) -> None:
-        silent = self.faults.heartbeats_silent(self.elapsed_s(now))
+        # Silence counts from the model's start (the rig arming), as the stuck faults do: counted from
+        # power-on it would only ever fail the rig's bring-up, never a running loop's watchdog.
+        silent = self.model_running and self.faults.heartbeats_silent(self.plant.t_s)
         for device in self.devices.values():
             if device.heartbeat.due(now) and not silent:
                 self._send(device.heartbeat_frame())

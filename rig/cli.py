@@ -158,6 +158,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--save", metavar="OUT.rrd", help="write the recording instead of opening the viewer")
     p.add_argument("--screenshot", metavar="OUT.png", help="render the layout headless to a PNG")
 
+    from rig.testplan.cli import add_commands
+
+    add_commands(sub)   # rig test, rig sweep
+
     p = add("recover", _recover, "rewrite a log cut short (writer killed) into a readable one", config=False)
     p.add_argument("log", help="damaged RUN.mcap")
     p.add_argument("out", help="recovered OUT.mcap")

@@ -218,7 +218,7 @@ class Sensors(_Section):
 
 
 class Faults(_Section):
-    """Fault injection for the emulator (times from the emulator's start; null = never)."""
+    """Fault injection for the emulator (times of model time, from the rig's arming on; null = never)."""
 
     drop_rate: float = Field(0.0, ge=0, le=1)
     latency_s: float = Field(0.0, ge=0, le=1.0)

@@ -452,6 +452,9 @@ def test_stuck_valve_freezes_the_spool(setup) -> None:
 def test_heartbeat_silence_stops_the_devices_heartbeats(setup) -> None:
     s = started(setup(heartbeat_period_s=0.05, faults=FaultParams(heartbeat_silence_after_s=0.2)))
     heartbeats = set(s.rig.protocol.ids.heartbeat.values())
+    idle = [m for _ in range(6) for m in s.step(0.05) if m.arbitration_id in heartbeats]
+    assert len(idle) >= 12                         # counted from the model's start, not power-on
+    s.cycle(spool_m=(0.0,))                        # the rig enables the valve: the model (and the fault's clock) starts
     before = [m for _ in range(4) for m in s.step(0.05) if m.arbitration_id in heartbeats]
     after = [m for _ in range(6) for m in s.step(0.05) if m.arbitration_id in heartbeats]
     assert len(before) >= 9 and after == []

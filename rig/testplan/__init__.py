@@ -1,0 +1,1 @@
+"""Test plans with verdicts (`rig test`), sweeps (`rig sweep`): plan, targets, engine, JUnit, report."""
