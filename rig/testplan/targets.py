@@ -55,6 +55,9 @@ def case_config(case: Case, target: str) -> RigConfig:
     overrides = list(case.overrides)
     if target == "emulator":
         overrides.insert(0, override("loop.lockstep", not case.realtime))
+        if not case.realtime:
+            # Lockstep gains nothing from SCHED_FIFO and pinning; cases in parallel must not share pinned CPUs.
+            overrides.insert(1, override("loop.realtime.enabled", False))
     config = load_config(case.config_path, overrides)
     if case.duration_s is not None:
         hold = case.duration_s - config.trajectory.duration_s
