@@ -26,6 +26,14 @@ scenarios:
     criteria:
       trip: heartbeat
 
+  - name: reversed_valve
+    description: >-
+      the valve is wired the other way round (A and B swapped): every correction pushes the wrong way and
+      the piston runs away towards the -0.5 m end at ~1.5 m/s, which the braking margin stops first
+    faults: {reversed_valve: true}
+    criteria:
+      trip: soft limit
+
   # Frame loss and latency are wall-time faults: in lockstep the rig waits up to 1 s a cycle for its
   # answers (and the valve's heartbeat watchdog then fires), so these cases run in real time; real-time
   # cases never run in parallel with others (they would compete for the CPUs).

@@ -261,11 +261,10 @@ def _trace(cycles: dict[str, np.ndarray]) -> dict[str, list[float]]:
 
 def safe_command_sent(run, config: RigConfig) -> tuple[bool, str]:
     """Whether the last setpoint the rig sent to each valve was the safe one (amplifier disabled, 0)."""
-    from drivers.protocol import ControlWord, NodeIds, Protocol
+    from drivers.protocol import CanProtocol, ControlWord
+    from rig.build import node_ids
 
-    nodes = config.can.nodes
-    protocol = Protocol(NodeIds(rig=nodes.rig, encoder=nodes.encoder, pressures=nodes.pressures,
-                                valve_a=nodes.valve_a, valve_b=nodes.valve_b))
+    protocol = CanProtocol(node_ids(config.can.nodes))
     valves = 2 if config.plant.valve.layout == "two_three_port" else 1
     frames = run.frames.to_can_frames()
     notes, ok = [], True
