@@ -51,6 +51,9 @@ loop:
 safety:
   soft_limits_m: [-0.5, 0.5]
   following_error_m: 0.05
+  # A CI transport on shared VMs: a vCPU is held 1-10 ms about once a second, which silences the
+  # emulator for as many cycles; 25 ms of silence (not 10) before the staleness trip. A rig keeps 10.
+  stale_cycles: 25
 
 logging:
   enabled: true

@@ -159,7 +159,7 @@ def _approach(cycles: Mapping[str, np.ndarray]) -> dict | None:
     return {
         "cycles": n,
         "duration_s": float(t_s.max() - t_s.min()) + step,
-        "from_m": _finite_or_none(float(position[0])),
+        "from_m": _finite_or_none(float(theta[0])),           # the approach starts at the measured position
         "to_m": _finite_or_none(float(theta[-1])),
         "max_abs_error_m": _nan_stat(np.abs(position - theta), np.max),
     }

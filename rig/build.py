@@ -16,6 +16,7 @@ from controllers.friction import FrictionCompensationParams
 from controllers.observer import ForceObserverParams, observer_bandwidth
 from controllers.pid import PidParams, pid_bandwidth
 from controllers.registry import ControllerSettings, build_controller, build_trajectory
+from controllers.trajectories import ApproachLimits
 from controllers.types import Controller, CylinderParams, Trajectory, ValveLayout
 from controllers.valve_compensation import ValveCompensation, ValveCompensationParams
 from logs.sink import Sink
@@ -204,7 +205,16 @@ def loop_settings(config: cfg.RigConfig, trajectory: Trajectory, duration_s: flo
         sensor_wait_s=loop.sensor_wait_s,
         overrun_trip_after=loop.overrun_trip_after,
         arm_fresh_cycles=loop.arm_fresh_cycles,
+        approach=approach_limits(config),
+        approach_enabled=config.trajectory.approach.enabled,
+        viscous_per_mass=config.plant.friction.viscous_nspm / config.plant.mass_kg,
     )
+
+
+def approach_limits(config: cfg.RigConfig) -> ApproachLimits:
+    a = config.trajectory.approach
+    return ApproachLimits(max_velocity_mps=a.max_velocity_mps, max_acceleration_mps2=a.max_acceleration_mps2,
+                          max_jerk_mps3=a.max_jerk_mps3, settle_s=a.settle_s, tolerance_m=a.tolerance_m)
 
 
 # -- devices -------------------------------------------------------------------------------

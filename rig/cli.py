@@ -134,6 +134,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-log", action="store_true", help="write no log")
     p.add_argument("--rerun", action="store_true", help="stream live to a Rerun viewer on 127.0.0.1")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--no-approach", action="store_true",
+                   help="refuse to start unless the piston is at the trajectory's start (no approach move)")
 
     p = add("commission", _commission, "commission a cylinder: bus, sensors, valve, stroke, friction, tune (or all)")
     p.add_argument("step", help="bus | sensors | valve | stroke | friction | tune | all")
@@ -202,7 +204,8 @@ def _run(args: argparse.Namespace) -> int:
     from rig.run import run
 
     duration_s = check_duration(args.duration)
-    config = load_config(args.config, args.overrides, args.calibration)
+    overrides = list(args.overrides) + (["trajectory.approach.enabled=false"] if args.no_approach else [])
+    config = load_config(args.config, overrides, args.calibration)
     _warn_widened(config)
     outcome = run(config, duration_s=duration_s, log_path=args.log, write_log=not args.no_log,
                   live_view=args.rerun, progress=not (args.quiet or args.json), restore_signals=False)

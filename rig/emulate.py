@@ -20,9 +20,10 @@ from plant_emulator.plant import Plant
 from plant_emulator.sensors import SensorModel
 from rig import build
 from rig import config as cfg
+from rig.clock import release_realtime
 from rig.config import ConfigError
 from rig.loop import StopRequest
-from rig.process import stop_on_signals, warm_up_plant
+from rig.process import claim_realtime, stop_on_signals, warm_up_plant
 
 
 def fault_params(faults: cfg.Faults) -> FaultParams:
@@ -84,15 +85,22 @@ def emulate(config: cfg.RigConfig, duration_s: float | None = None, out: TextIO 
     params = node_params(config)
     plant = build_plant(config, warm_up=True)   # before the port opens: no SYNC queues up meanwhile
     port = open_port(config, params)
+    granted = None
     try:
         node = build_node(config, port, plant)
+        # Real time by default: an emulator at normal priority answers after the rig's sensor wait.
+        granted = claim_realtime(config.loop.realtime, "emulator")
+        for note in granted.notes:
+            print(f"warning: {note}", file=sys.stderr, flush=True)
         stop = StopRequest()
         with stop_on_signals(stop.request):
             node.start()
-            print(_ready_line(config, params), file=out, flush=True)
+            print(_ready_line(config, params) + f"; real time: {granted.granted()}", file=out, flush=True)
             node.run(should_stop=lambda: stop.reason is not None, duration_s=duration_s)
         print(f"emulator stopped ({stop.reason or 'duration'}): {node.summary()}", file=out, flush=True)
     finally:
+        if granted is not None:
+            release_realtime(granted)
         port.close()
     return 0
 

@@ -15,6 +15,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from controllers.trajectories import ApproachLimits, approach
 from controllers.types import Command, Controller, Reference, State, Trajectory
 from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopState
 from logs.sink import Sink
@@ -34,6 +35,11 @@ class LoopSettings:
     overrun_trip_after: int            # consecutive overruns that trip; 0 = only count
     arm_fresh_cycles: int              # fresh sensor cycles required before the valve is commanded
     arm_timeout_s: float = 2.0
+    # Before tracking, move from where the piston is to the trajectory's start within these limits;
+    # approach_enabled=False refuses to start away from it instead (rig run --no-approach).
+    approach: ApproachLimits = ApproachLimits()
+    approach_enabled: bool = True
+    viscous_per_mass: float = 0.0      # Kf/M: the approach's omega, like the trajectory's
 
 
 @dataclass
@@ -114,15 +120,13 @@ class RigLoop:
     def run(self) -> LoopResult:
         wall_start = time.perf_counter()
         trip = self._refuse_before_start()
-        cycle = 0
         if trip is None:
             try:
                 self._t0 = self.clock.now()
                 self.io.configure(self._t0)
                 self._set_state(LoopState.ARM, "devices found")
-                cycle, first_deadline = self._arm()
-                self._set_state(LoopState.RUN, "sensors fresh, tracking starts")
-                trip = self._run_cycles(cycle, first_deadline)
+                cycle, first_deadline, measured_m = self._arm()
+                trip = self._track_from(measured_m, cycle, first_deadline)
             except RigIOError as exc:
                 trip = f"devices: {exc}"
             except Exception as exc:  # a bug of ours must still leave the valve safe
@@ -147,9 +151,14 @@ class RigLoop:
         reason = self.safety.refuse_trajectory(self.trajectory)
         return f"refused before start: {reason}" if reason else None
 
-    def _arm(self) -> tuple[int, float]:
-        """Enable the valves at their safe setpoint and wait for fresh sensors: never command blind."""
+    def _arm(self) -> tuple[int, float, float]:
+        """Reset latched valve faults, enable the valves at their safe setpoint and wait for fresh
+        sensors (never command blind); returns the next cycle, its deadline and the measured position."""
         period = self.settings.period_s
+        faulted = self.io.reset_faults()
+        self._event(EventLevel.WARNING if faulted else EventLevel.INFO, "arm.fault_reset",
+                    "valve fault reset sent (control word)"
+                    + (f": valve {', '.join(faulted)} had latched a fault" if faulted else ""))
         self.io.arm(self.clock.now())
         fresh = 0
         cycle = 0
@@ -171,22 +180,46 @@ class RigLoop:
                     f"(last: encoder {'fresh' if sample.fresh_position else 'missing'}, "
                     f"pressure {'fresh' if sample.fresh_pressure else 'missing'})"
                 )
-        return cycle, deadline   # tracking goes on at the next slot of the same grid
+        return cycle, deadline, sample.position_m   # the next slot of the same grid
 
     def _pressures_fresh(self, sample: Sample) -> bool:
         return sample.fresh_pressure or not self.estimation.needs_pressures
 
     # --------------------------------------------------------------- cycles
 
-    def _run_cycles(self, first_cycle: int, start: float) -> str | None:
+    def _track_from(self, measured_m: float, cycle: int, deadline: float) -> str | None:
+        """The approach from the measured position to the trajectory's start (if needed), then tracking."""
+        settings, period = self.settings, self.settings.period_s
+        start_m = self.trajectory.sample(0.0).theta1
+        move = approach(measured_m, start_m, settings.approach, settings.viscous_per_mass)
+        self.controller.reset()
+        self.safety.reset()
+        if move is not None and not settings.approach_enabled:
+            return (f"refused before start: the piston is at {measured_m:+.4f} m, the trajectory starts at "
+                    f"{start_m:+.4f} m (approach disabled)")
+        if move is not None:
+            cycles = math.ceil(move.duration_s / period - 1e-9)
+            self._set_state(LoopState.APPROACH, f"from {measured_m:+.4f} m to {start_m:+.4f} m in {cycles * period:.2f} s")
+            trip, cycle, deadline = self._run_cycles(cycle, deadline, move, cycles, LoopState.APPROACH)
+            if trip is not None:
+                return trip
+        self._set_state(LoopState.RUN, "sensors fresh, tracking starts" if move is None else "at the start, tracking starts")
+        cycles = int(round(settings.duration_s / period)) + 1
+        return self._run_cycles(cycle, deadline, self.trajectory, cycles, LoopState.RUN)[0]
+
+    def _run_cycles(self, first_cycle: int, start: float, reference: Trajectory, n_cycles: int,
+                    state: LoopState) -> tuple[str | None, int, float]:
+        """n_cycles on the grid from `start`, following `reference` from its t = 0.
+
+        Records carry the tracking time: an approach's cycles end at t = -period, tracking starts
+        at 0. Returns the trip (or None), the next cycle number and its deadline.
+        """
         settings = self.settings
         period = settings.period_s
-        n_cycles = int(round(settings.duration_s / period)) + 1
         clock, sinks = self.clock, self.sinks
         perf = time.perf_counter
         consecutive_overruns = 0
-        self.controller.reset()
-        self.safety.reset()
+        t_origin = -n_cycles * period if state is LoopState.APPROACH else 0.0
         k = 0
         while k < n_cycles:
             deadline = start + k * period
@@ -202,7 +235,10 @@ class RigLoop:
                     break
             t = k * period
             started = perf()
-            record, frames, trip = self._cycle(first_cycle + k, t, deadline, lateness)
+            record, frames, trip = self._cycle(first_cycle + k, t, deadline, lateness, reference)
+            if state is not LoopState.RUN:
+                record.t_s += t_origin
+                record.state = int(state)
             # The cycle's own work on the wall clock (even when the loop's clock is simulated),
             # without the wait for the devices' answers (that is I/O: the frame ages show it).
             elapsed = perf() - started
@@ -224,13 +260,15 @@ class RigLoop:
             if trip is None and settings.overrun_trip_after and consecutive_overruns >= settings.overrun_trip_after:
                 trip = f"{consecutive_overruns} consecutive overruns (loop.overrun_trip_after = {settings.overrun_trip_after})"
             if trip is not None:
-                return trip
-            if getattr(self.controller, "finished", False):
-                break   # a commissioning motion that has what it came for ends the run early
+                return trip, first_cycle + k + 1, start + (k + 1) * period
+            if state is LoopState.RUN and getattr(self.controller, "finished", False):
+                # a commissioning motion that has what it came for ends the run early
+                return None, first_cycle + k + 1, start + (k + 1) * period
             k += 1
-        return None
+        return None, first_cycle + k, start + k * period
 
-    def _cycle(self, cycle: int, t: float, deadline: float, lateness: float) -> tuple[CycleRecord, Sequence[CanFrame], str | None]:
+    def _cycle(self, cycle: int, t: float, deadline: float, lateness: float,
+               trajectory: Trajectory) -> tuple[CycleRecord, Sequence[CanFrame], str | None]:
         io, perf = self.io, time.perf_counter
         triggering = perf()
         io.trigger(cycle, deadline)                                              # 1
@@ -240,7 +278,7 @@ class RigLoop:
         io_out = waiting - triggering
         collected = self.clock.now()
         state = self.estimation.estimate(deadline - self._t0, sample)            # 3
-        reference = self.trajectory.sample(t)
+        reference = trajectory.sample(t)
         command = self.controller.update(t, state, reference)                     # 4
         trip = (
             self.stop.reason

@@ -58,6 +58,10 @@ class RigIO(Protocol):
         """Bring the bus up and find the devices (raise RigIOError with one line if absent)."""
         ...
 
+    def reset_faults(self) -> list[str]:
+        """Clear latched valve faults (control word fault reset) before arming; the valves that had one."""
+        ...
+
     def arm(self, now_s: float) -> None:
         """Enable the valve amplifier(s) at their safe setpoint."""
         ...

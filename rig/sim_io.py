@@ -33,6 +33,9 @@ class SimulatedRig:
     def configure(self, now_s: float) -> None:
         self._last_trigger = now_s
 
+    def reset_faults(self) -> list[str]:
+        return []        # the model's valve has no fault latch
+
     def arm(self, now_s: float) -> None:
         self._setpoint = self._safe
 

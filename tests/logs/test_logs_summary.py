@@ -139,8 +139,8 @@ def test_the_approach_is_reported_apart_and_tracking_figures_ignore_it() -> None
     assert summary["cycles"] == N and summary["max_abs_error_m"] == pytest.approx(0.001)
     approach = summary["approach"]
     assert approach["cycles"] == n_approach and approach["duration_s"] == pytest.approx(n_approach * DT)
-    assert approach["from_m"] == pytest.approx(0.010) and approach["to_m"] == pytest.approx(-0.5 + 0.5 / n_approach)
+    assert approach["from_m"] == pytest.approx(0.0) and approach["to_m"] == pytest.approx(-0.5 + 0.5 / n_approach)
     assert approach["max_abs_error_m"] == pytest.approx(0.010)
-    assert "approach" in format_summary(summary) and "from +0.0100 m to" in format_summary(summary)
+    assert "approach" in format_summary(summary) and "from +0.0000 m to" in format_summary(summary)
     without = summarize({k: v[n_approach:] for k, v in cycles.items()}, max_spool_m=1e-3)
     assert without["approach"] is None and "approach" in SUMMARY_KEYS

@@ -29,6 +29,9 @@ class FakeIO:
     def configure(self, now_s: float) -> None:
         self.log.append(("configure", now_s))
 
+    def reset_faults(self) -> list[str]:
+        return []
+
     def arm(self, now_s: float) -> None:
         self.armed = True
         self.log.append(("arm", now_s))

@@ -39,7 +39,7 @@ def test_runs_to_completion_and_ends_safe() -> None:
     assert result.trip is None and result.final_state is LoopState.STOP
     assert result.cycles == 101 and len(sink.cycles) == 101
     assert io.safe_calls >= 1 and io.log[-1][0] == "safe"
-    assert [e.message.split(":")[0] for e in sink.events] == ["ARM", "RUN", "STOP"]
+    assert [e.message.split(":")[0] for e in sink.events if e.kind == "state"] == ["ARM", "RUN", "STOP"]
     assert sink.cycles[-1].t_s == pytest.approx(0.1)
 
 
