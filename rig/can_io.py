@@ -116,19 +116,27 @@ class CanRig:
     def _operational(self, role: str) -> bool:
         return self.heartbeats.status(role).state == NmtState.OPERATIONAL
 
-    def reset_faults(self) -> list[str]:
-        """Control word fault reset (enable cleared) on every valve; returns the valves that reported a fault.
+    def reset_faults(self, confirm_s: float = 0.02) -> list[str]:
+        """Control word fault reset (enable cleared) on every valve; returns the valves that had a fault.
 
         A valve latches its safe position after a lost rig heartbeat, an RPDO deadline or an e-stop
-        (a second run against a running emulator finds it so); call this before arm().
+        (a second run against a running emulator finds it so); call this before arm(). A fresh rig
+        process has no valve status yet (it comes with SYNCs), so a latched fault shows as the EMCY
+        error reset (CiA 301: code 0 when an error clears) heard within confirm_s of the reset.
         """
-        faulted = []
+        faulted = set()
         for valve in getattr(self, "valves", []):
             status = valve.read()
             if status is not None and status.fault:
-                faulted.append("AB"[valve.valve_index])
+                faulted.add("AB"[valve.valve_index])
             valve.fault_reset()
-        return faulted
+        if self._port is not None and confirm_s > 0:
+            self.emcy.pop_events()
+            self.router.receive_until(self._port, time.perf_counter() + confirm_s, clock=time.perf_counter)
+            for event in self.emcy.pop_events():
+                if event.is_reset and event.role in _VALVE_ROLES:
+                    faulted.add("AB"[_VALVE_ROLES.index(event.role)])
+        return sorted(faulted)
 
     def arm(self, now_s: float) -> None:
         for valve in self.valves:
