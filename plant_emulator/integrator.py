@@ -88,8 +88,12 @@ def rk4_step(x1: float, x2: float, x3: float, x4: float, h: float, spool_a: floa
              target_a: float, target_b: float, held: bool, direction: float, p):
     """One classical RK4 step of size h in a fixed friction mode."""
     oa0, ob0 = openings_at(spool_a, spool_b, target_a, target_b, 0.0, p)
-    oam, obm = openings_at(spool_a, spool_b, target_a, target_b, 0.5 * h, p)
-    oa1, ob1 = openings_at(spool_a, spool_b, target_a, target_b, h, p)
+    if spool_a == target_a and spool_b == target_b:
+        # Spools at rest on their targets stay there (the lag is exact): one opening for the step.
+        oam, obm, oa1, ob1 = oa0, ob0, oa0, ob0
+    else:
+        oam, obm = openings_at(spool_a, spool_b, target_a, target_b, 0.5 * h, p)
+        oa1, ob1 = openings_at(spool_a, spool_b, target_a, target_b, h, p)
     half = 0.5 * h
     a1, b1, c1, d1 = derivatives(x1, x2, x3, x4, oa0, ob0, held, direction, p)
     a2, b2, c2, d2 = derivatives(x1 + half * a1, x2 + half * b1, x3 + half * c1, x4 + half * d1,
