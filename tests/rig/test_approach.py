@@ -9,13 +9,14 @@ import pytest
 
 from controllers.trajectories import ApproachLimits
 from logs.record import EventLevel, LoopState
+from logs.sink import MemorySink
 from rig.clock import SimulatedClock
 from rig.config import load_config
 from rig.estimation import TruthEstimation
 from rig.loop import LoopSettings, RigLoop
 from rig.safety import SafetyLimits, SafetySupervisor
 from rig.simulate import simulate
-from tests.rig.fakes import FakeIO, MemorySink, ProportionalLaw, RampTrajectory
+from tests.rig.fakes import FakeIO, ProportionalLaw, RampTrajectory
 
 PAPER = Path(__file__).resolve().parents[2] / "configs" / "paper.yaml"
 LIMITS = SafetyLimits(soft_limits_m=(-0.5, 0.5), braking_mps2=50.0, following_error_m=0.05, stale_cycles=5,
@@ -41,10 +42,10 @@ class FaultedIO(FakeIO):
 def run_from(position: float, enabled: bool = True, faulted: bool = False):
     clock = SimulatedClock()
     io, sink = FaultedIO(clock, position, faulted), MemorySink()
-    settings = LoopSettings(period_s=1e-3, duration_s=0.1, sensor_wait_s=5e-4, approach=APPROACH,
-                            approach_enabled=enabled)
+    settings = LoopSettings(period_s=1e-3, duration_s=0.1, sensor_wait_s=5e-4, overrun_trip_after=0,
+                            arm_fresh_cycles=3, approach=APPROACH, approach_enabled=enabled)
     loop = RigLoop(io, clock, ProportionalLaw(), RampTrajectory(), TruthEstimation(), SafetySupervisor(LIMITS),
-                   settings, sink=sink)
+                   settings, sinks=[sink])
     return loop.run(), io, sink
 
 
