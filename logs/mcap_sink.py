@@ -7,6 +7,7 @@ LogWriter, so both produce the same file.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import time
 from dataclasses import dataclass, field
@@ -98,13 +99,27 @@ class McapSink:
     def __post_init__(self) -> None:
         h = self.header
         self._stream = open(h.path, "wb")
-        self._writer = Writer(self._stream, chunk_size=h.chunk_size, compression=_COMPRESSION[h.compression])
-        self._writer.start(profile=PROFILE, library="pneumatic-hil-rig logs")
-        for spec in CHANNELS:
-            schema_id = self._writer.register_schema(spec.schema_name, SCHEMA_ENCODING, spec.schema_text.encode())
-            self.channel_ids.append(self._writer.register_channel(spec.topic, MESSAGE_ENCODING, schema_id))
-        self._write_run_description()
+        try:
+            self._writer = Writer(self._stream, chunk_size=h.chunk_size, compression=_COMPRESSION[h.compression])
+            self._writer.start(profile=PROFILE, library="pneumatic-hil-rig logs")
+            for spec in CHANNELS:
+                schema_id = self._writer.register_schema(spec.schema_name, SCHEMA_ENCODING, spec.schema_text.encode())
+                self.channel_ids.append(self._writer.register_channel(spec.topic, MESSAGE_ENCODING, schema_id))
+            self._write_run_description()
+        except OSError:
+            self._discard_partial_file()   # a file cut inside its header holds nothing of the run
+            raise
         self._last_flush = time.monotonic()
+
+    def _discard_partial_file(self) -> None:
+        try:
+            self._stream.close()
+        except OSError:
+            pass
+        try:
+            os.unlink(self.header.path)
+        except OSError:
+            pass
 
     def _write_run_description(self) -> None:
         h = self.header

@@ -41,8 +41,11 @@ KIND_CYCLE, KIND_CAN, KIND_EVENT, KIND_STATS = 0, 1, 2, 3
 KIND_OPEN = 100
 KIND_CLOSE = 101
 
-# Status page shared with the writer process: state byte, message length, message.
+# Status page shared with the writer process: state byte, message length, message; the last 8 bytes
+# hold the CLOCK_MONOTONIC time (ns) of the write that failed.
 STATUS_SIZE = 4096
+_FAILED_AT = struct.Struct("<q")
+_FAILED_AT_OFFSET = STATUS_SIZE - _FAILED_AT.size
 STATE_STARTING, STATE_RUNNING, STATE_FAILED, STATE_CLOSED = 0, 1, 2, 3
 _STATUS_LEN = struct.Struct("<I")
 _STATUS_TEXT_AT = 8
@@ -51,13 +54,25 @@ PIPE_SIZE = 1 << 20
 # Past this backlog the writer cannot keep up; the run should stop.
 MAX_BACKLOG_BYTES = 64 << 20
 CLOSE_TIMEOUT_S = 30.0
+OPEN_TIMEOUT_S = 30.0       # the writer process's start (Python, imports) on a loaded machine
+
+
+class LogOpenError(ValueError):
+    """The log file could not be created (disk full, no permission); the message is one line."""
 
 
 def write_status(page: mmap.mmap, state: int, message: str = "") -> None:
-    raw = message.encode("utf-8", errors="replace")[: STATUS_SIZE - _STATUS_TEXT_AT]
+    if state == STATE_FAILED:
+        _FAILED_AT.pack_into(page, _FAILED_AT_OFFSET, time.monotonic_ns())
+    raw = message.encode("utf-8", errors="replace")[: _FAILED_AT_OFFSET - _STATUS_TEXT_AT]
     page[_STATUS_TEXT_AT : _STATUS_TEXT_AT + len(raw)] = raw
     _STATUS_LEN.pack_into(page, 4, len(raw))
     page[0] = state  # last, so a reader that sees the state sees the message
+
+
+def read_failed_at_s(page: mmap.mmap) -> float | None:
+    (ns,) = _FAILED_AT.unpack_from(page, _FAILED_AT_OFFSET)
+    return ns / 1e9 if ns else None
 
 
 def read_status_message(page: mmap.mmap) -> str:
@@ -156,14 +171,41 @@ class LogWriter(_WriterBase):
             stdin=subprocess.DEVNULL,
         )
         os.close(read_fd)
+        self.failed_at_s: float | None = None     # CLOCK_MONOTONIC of the failed write, once known
+        self.noticed_at_s: float | None = None    # when `failed` first said so (the loop asks every cycle)
         self._send_blocking(FRAME.pack(KIND_OPEN, len(raw := header.to_json()), 0) + raw)
         os.set_blocking(self._fd, False)
+        self._await_open()
+
+    def _await_open(self) -> None:
+        """Return once the writer process has created the file; LogOpenError if it could not.
+
+        Before this the rig arms nothing: a log that cannot even be created (disk full,
+        no permission) stops the run here, and the writer ignores SIGINT from here on.
+        """
+        deadline = time.monotonic() + OPEN_TIMEOUT_S
+        while self._status[0] == STATE_STARTING and self._process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.002)
+        if self._status[0] == STATE_RUNNING:
+            return
+        message = (read_status_message(self._status) if self._status[0] == STATE_FAILED
+                   else f"log writer process did not start ({self._path})")
+        self._closed = True
+        os.close(self._fd)
+        if self._process.poll() is None:
+            self._process.kill()
+        self._process.wait()
+        self._status.close()
+        os.close(self._status_fd)
+        raise LogOpenError(f"cannot create log: {message}")
 
     @property
     def failed(self) -> str | None:
         """None while all is well, else why the log is not being written."""
         if self._failed is None and not self._closed and self._status[0] == STATE_FAILED:
             self._failed = read_status_message(self._status)
+            self.failed_at_s = read_failed_at_s(self._status)
+            self.noticed_at_s = time.monotonic()
         return self._failed
 
     @property
@@ -270,7 +312,7 @@ class InProcessLogWriter(_WriterBase):
         try:
             self._sink = McapSink(header)
         except OSError as exc:
-            raise ValueError(f"cannot create log {header.path}: {exc.strerror}") from None
+            raise LogOpenError(f"cannot create log: {describe_write_error(exc, header.path)}") from None
         self._add = self._sink.add
 
     @property
@@ -319,11 +361,12 @@ class InProcessLogWriter(_WriterBase):
 
 
 def describe_write_error(exc: OSError, path: str) -> str:
+    """Why a write failed; what the file still holds is said after the run, when it has been read back."""
     if exc.errno in (errno.ENOSPC, errno.EDQUOT):
-        return f"log disk full ({exc.strerror}): {path}; data written so far is readable"
+        return f"log disk full ({exc.strerror}): {path}"
     if exc.errno == errno.EFBIG:
-        return f"log file size limit reached ({exc.strerror}): {path}; data written so far is readable"
-    return f"log write failed ({exc.strerror or exc}): {path}; data written so far is readable"
+        return f"log file size limit reached ({exc.strerror}): {path}"
+    return f"log write failed ({exc.strerror or exc}): {path}"
 
 
 def open_log_writer(

@@ -95,7 +95,11 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from rig.config import ConfigError
     from rig.rig_io import RigIOError
 
-    errors: list[type[BaseException]] = [ConfigError, RigIOError, LogError, FileNotFoundError]
+    from logs.disk import LogTargetError
+    from logs.writer import LogOpenError
+
+    errors: list[type[BaseException]] = [ConfigError, RigIOError, LogError, LogTargetError, LogOpenError,
+                                         FileNotFoundError]
     try:
         from drivers.bus import BusOpenError
         errors.append(BusOpenError)
@@ -187,33 +191,61 @@ def _json_default(value: Any) -> Any:
 
 def _simulate(args: argparse.Namespace) -> int:
     from rig.config import load_config
+    from rig.log_target import prepare_log_path, wants_log
     from rig.simulate import simulate
 
     config = load_config(args.config, args.overrides, args.calibration)
     _warn_widened(config)
-    outcome = simulate(config, log_path=args.log, write_log=not args.no_log)
+    path = prepare_log_path(config, "simulate", args.log) if wants_log(config, args.log, args.no_log) else None
+    outcome = simulate(config, write_log=False)
+    log_error = _write_simulation_log(config, outcome, path) if path is not None else None
     _print_summary(outcome.summary, args.json)
     if outcome.trip:
         print(f"rig simulate: TRIP: {outcome.trip}", file=sys.stderr)
-        return 1
-    return 0
+        return EXIT_TRIP
+    if log_error:
+        print(f"rig simulate: {log_error}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    return EXIT_OK
+
+
+def _write_simulation_log(config, outcome, path) -> str | None:
+    """Write the simulated run's log; on failure say what the file holds (the summary is printed anyway)."""
+    from logs.writer import LogOpenError
+    from rig.log_target import what_the_log_holds
+    from rig.run_log import write_simulation_log
+
+    try:
+        write_simulation_log(config, outcome.result, path)
+    except (OSError, LogOpenError) as exc:
+        error = f"{_one_line(exc)}; {what_the_log_holds(path)}"
+        outcome.summary["log_error"] = error
+        return error
+    outcome.summary["log"] = str(path)
+    return None
 
 
 def _run(args: argparse.Namespace) -> int:
+    from rig import build
     from rig.config import check_duration, load_config
+    from rig.log_target import check_room_for_run, prepare_log_path, wants_log
     from rig.run import run
 
     duration_s = check_duration(args.duration)
     overrides = list(args.overrides) + (["trajectory.approach.enabled=false"] if args.no_approach else [])
     config = load_config(args.config, overrides, args.calibration)
     _warn_widened(config)
-    outcome = run(config, duration_s=duration_s, log_path=args.log, write_log=not args.no_log,
+    path = None
+    if wants_log(config, args.log, args.no_log):
+        path = prepare_log_path(config, "run", args.log)
+        check_room_for_run(config, path, build.loop_settings(config, build.trajectory(config), duration_s).duration_s)
+    outcome = run(config, duration_s=duration_s, log_path=path, write_log=path is not None,
                   live_view=args.rerun, progress=not (args.quiet or args.json), restore_signals=False)
     _print_summary(outcome.summary, args.json)
     if outcome.trip:
         print(f"rig run: TRIP: {outcome.trip}", file=sys.stderr)
-        return 1
-    return 0
+        return EXIT_TRIP
+    return EXIT_OK
 
 
 def _commission(args: argparse.Namespace) -> int:

@@ -817,7 +817,8 @@ def _one_line(exc: ValidationError, model: type[BaseModel], prefix: str) -> str:
         message += "; this key takes no inf or nan"
     if error["type"] == "literal_error" and isinstance(value, str):
         choices = re.findall(r"'([^']*)'", error.get("ctx", {}).get("expected", ""))
-        match = difflib.get_close_matches(value, choices, n=1)
+        normal = {c.lower().replace("-", "_"): c for c in choices}.get(value.strip().lower().replace("-", "_"))
+        match = [normal] if normal else difflib.get_close_matches(value, choices, n=1)
         if match:
             message += f" (did you mean {match[0]!r}?)"
     shown = "" if error["type"] in ("value_error", "missing") or isinstance(value, dict) else f" (got {_short(value)})"
