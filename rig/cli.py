@@ -91,12 +91,11 @@ def _route_library_logging(debug: bool) -> None:
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
+    from logs.disk import LogTargetError
     from logs.mcap_scan import LogError
+    from logs.writer import LogOpenError
     from rig.config import ConfigError
     from rig.rig_io import RigIOError
-
-    from logs.disk import LogTargetError
-    from logs.writer import LogOpenError
 
     errors: list[type[BaseException]] = [ConfigError, RigIOError, LogError, LogTargetError, LogOpenError,
                                          FileNotFoundError]

@@ -38,6 +38,7 @@ class Case:
     config: str | None = None          # None: a base config; else a file made by `files` (name) or a path
     extra: tuple[str, ...] = ()        # more arguments after the config
     names: str = ""                    # the stderr line must contain this (the key, file or argument)
+    not_said: str = ""                 # ... and must not contain this (a misleading hint)
     base: int = 0
 
 
@@ -188,9 +189,10 @@ SET_SYNTAX = [
     ("controler.name=eq16", "controler"), ("controller.name=", "controller.name"),
     ("controller.name=eq99", "controller.name"), ("logging.enabled=yes please", "logging.enabled"),
 ]
-MISLEADING = [
-    ("loop.period_s=.inf", "loop.period_s"), ("controller.friction_compensation=maybe", "true or false"),
-    ("loop.arm_fresh_cycles=1e9", "loop.arm_fresh_cycles"),
+MISLEADING = [   # (set, key named, what the issue found said instead)
+    ("loop.period_s=.inf", "loop.period_s", "estimator"),
+    ("controller.friction_compensation=maybe", "controller.friction_compensation", "plain number"),
+    ("loop.arm_fresh_cycles=1e9", "loop.arm_fresh_cycles", "not fresh"),
 ]
 
 
@@ -215,8 +217,8 @@ def listed_cases() -> list[Case]:
                           command="run", names=f"can.nodes.{role}", base=1))
     for item, key in SET_SYNTAX:
         cases.append(Case(f"--set {item}", "bad --set", (item,), names=key))
-    for item, key in MISLEADING:
-        cases.append(Case(f"message: {item}", "misleading message", (item,), names=key))
+    for item, key, wrong in MISLEADING:
+        cases.append(Case(f"message: {item}", "misleading message", (item,), names=key, not_said=wrong))
     for value in ("", " ", "[1,2]", "{a: 1}"):
         cases.append(Case(f"can.channel={value!r}", "unusable can.channel", (f"can.channel={value}",),
                           command="run", names="can.channel", base=1))

@@ -63,6 +63,7 @@ def test_rejected_in_one_line_naming_the_key(case: Case, corpus_dir: Path, capsy
     assert code == EXIT_USER_ERROR, f"exit {code}: {err}"
     assert len(lines) == 1, err
     assert case.names in lines[0], lines[0]
+    assert not case.not_said or case.not_said not in lines[0], lines[0]
     assert lines[0].startswith(f"rig {case.command}: "), lines[0]
 
 
