@@ -156,11 +156,8 @@ def main() -> None:
     for kind, label, sets in rows:
         cells = []
         for design in designs:
-            extra = [] if kind == "pid" and design != "off" else DESIGNS[design]
-            if kind == "pid" and design != "off":
-                extra = DESIGNS[design]
             try:
-                cells.append(_cell("cosine" if kind == "cosine" else "hold", run(sets + extra)))
+                cells.append(_cell("cosine" if kind == "cosine" else "hold", run(sets + DESIGNS[design])))
             except Exception as exc:   # a refused pair (config error) is a cell, not the end of the table
                 cells.append(f"refused: {str(exc)[:40]}")
         print(f"| {label} | {' | '.join(cells)} |", flush=True)

@@ -45,6 +45,8 @@ class HoldParams:
     rest_velocity_mps: float = 2e-3
     rest_motion_m: float = 1.5e-6
     rest_dwell_s: float = 1e-2
+    stick_dwell_s: float = 3e-3      # stuck while the reference moves: breakaway sooner
+    max_widen: float = 8.0           # anti-hunting: the window grows at most this much
     reference_rest_mps: float = 1e-4
     reference_rest_mps2: float = 1e-3
     enabled: bool = True
@@ -55,7 +57,8 @@ class HoldParams:
 
     def __post_init__(self) -> None:
         for name in ("hold_window_m", "release_window_m", "rest_velocity_mps", "rest_motion_m", "rest_dwell_s",
-                     "reference_rest_mps"):
+                     "stick_dwell_s", "reference_rest_mps", "reference_rest_mps2", "breakaway_rate_nps",
+                     "release_s", "release_rate_per_s"):
             value = getattr(self, name)
             if not (value >= 0.0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
@@ -83,6 +86,8 @@ class ObserverCompensation:
         # Settling on a reference at rest: the gains of faster poles, as the extra the inner law lacks.
         inner_gains = getattr(getattr(inner, "params", None), "gains", None)
         self._extra_gains = None
+        self._outer = None if not inner_gains or not inner_gains[2] > 0.0 else (
+            inner_gains[0] / inner_gains[2], inner_gains[1] / inner_gains[2])
         if settle_gains is not None and inner_gains is not None:
             self._extra_gains = tuple(f - g for f, g in zip(settle_gains, inner_gains, strict=True))
         self.reset()
@@ -95,6 +100,8 @@ class ObserverCompensation:
         self.mode = Mode.TRACK
         self._direction = 0.0
         self._release_until = -math.inf
+        self._widen = 1.0              # the window's factor: doubles each time a re-positioning overshoots
+        self._reposition_sign = 0.0    # sign of the error a re-positioning set out to remove
 
     def update(self, t: float, state: State, reference: Reference) -> Command:
         x1, v, a, d = self.observer.update(t, state.x1, state.x3, state.x4)
@@ -120,47 +127,59 @@ class ObserverCompensation:
     def _next_mode(self, t: float, x1: float, reference: Reference) -> Mode:
         """The state machine, on the measured position (the observer's x1^ moves while d^ catches up)."""
         h = self.hold
-        at_rest = self._at_rest(t, x1)
+        rest_s = self._rest_time(t, x1)
+        at_rest = rest_s >= h.rest_dwell_s
         error = x1 - reference.theta1
         moves = self._reference_moves(reference)
+        stuck = at_rest or (moves and rest_s >= h.stick_dwell_s)   # a moving reference waits less
+        if moves:
+            self._widen, self._reposition_sign = 1.0, 0.0
+        window, release = h.hold_window_m * self._widen, h.release_window_m * self._widen
         mode = self.mode
-        if mode is Mode.HOLD and (moves or not at_rest or not abs(error) <= h.release_window_m):
+        if mode is Mode.HOLD and (moves or not at_rest or not abs(error) <= release):
             mode = Mode.TRACK          # the reference moves, or the piston does (creeping, pushed)
-        elif mode is Mode.BREAKAWAY and not at_rest:
+        elif mode is Mode.BREAKAWAY and not stuck:
             mode, self._release_until = Mode.RELEASE, t + h.release_s
         elif mode is Mode.RELEASE and t > self._release_until:
             mode = Mode.TRACK
-        if mode in (Mode.TRACK, Mode.BREAKAWAY) and at_rest:
-            if h.enabled and not moves and abs(error) <= h.hold_window_m:
+        if mode in (Mode.TRACK, Mode.BREAKAWAY) and stuck:
+            if self._reposition_sign and at_rest and error * self._reposition_sign < 0.0:
+                # A re-positioning stopped beyond the target: widen the window instead of hunting.
+                self._widen = min(2.0 * self._widen, h.max_widen)
+                window, release = h.hold_window_m * self._widen, h.release_window_m * self._widen
+                self._reposition_sign = 0.0
+            if h.enabled and at_rest and not moves and abs(error) <= window:
                 mode = Mode.HOLD
             elif h.breakaway:
-                self._direction = self._breakaway_direction(error, reference.theta2, moves)
+                self._direction = self._breakaway_direction(error, reference.theta2, moves, release)
+                if mode is Mode.TRACK and self._direction != 0.0 and not moves:
+                    self._reposition_sign = 1.0 if error > 0.0 else -1.0
                 mode = Mode.BREAKAWAY if self._direction != 0.0 else Mode.TRACK
         self.mode = mode
         return mode
 
-    def _at_rest(self, t: float, x1: float) -> bool:
-        """The encoder within rest_motion_m for rest_dwell_s: measured, not the observer's
+    def _rest_time(self, t: float, x1: float) -> float:
+        """How long the encoder has stayed within rest_motion_m: measured, not the observer's
         prediction (which moves while d^ catches up with a force change)."""
         h = self.hold
         if x1 != x1:
-            return False
+            return 0.0
         if self._rest_since is None:
             # The loop arms with the valve closed and the piston still: the first sample counts as
             # at rest already (a piston that moves leaves rest with its first counts).
             self._rest_since, self._rest_position = t - h.rest_dwell_s, x1
         elif abs(x1 - self._rest_position) > h.rest_motion_m:
             self._rest_since, self._rest_position = t, x1
-        return t - self._rest_since >= h.rest_dwell_s
+        return t - self._rest_since
 
-    def _breakaway_direction(self, error: float, theta2: float, reference_moves: bool) -> float:
+    def _breakaway_direction(self, error: float, theta2: float, reference_moves: bool, release: float) -> float:
         """Stuck: towards a reference that moves away from the piston, or towards the target from out of
         the window; 0 when the reference comes to the piston by itself (no kick, no overshoot)."""
         towards = -1.0 if error > 0.0 else 1.0
         if reference_moves:
             moving = 1.0 if theta2 > 0.0 else -1.0
             return moving if towards == moving else 0.0
-        return towards if abs(error) > self.hold.release_window_m else 0.0
+        return towards if abs(error) > release else 0.0
 
     def _hold_reference(self, state: State, force_rate: float = 0.0) -> Reference:
         """The reference the piston already satisfies (e = 0), with omega making the pneumatic force
@@ -183,7 +202,12 @@ class ObserverCompensation:
 
     def _release_reference(self, state: State, reference: Reference) -> Reference:
         """Just broke away: the force the ramp built beyond what the motion needs (Fs - Fc) goes at
-        once, F -> M theta3 + Kf x2 + d^ at release_rate_per_s, not at the tracking poles' pace."""
-        target = reference.theta3 * self._mass + self._kf * state.x2 + state.friction_n
+        once, F -> M a* + Kf x2 + d^ at release_rate_per_s, not at the tracking poles' pace;
+        a* = theta3 - (K1 e1 + K2 e2)/K3 is the acceleration the law's outer loop asks for."""
+        desired = reference.theta3
+        if self._outer is not None:
+            k1, k2 = self._outer
+            desired -= k1 * (state.x1 - reference.theta1) + k2 * (state.x2 - reference.theta2)
+        target = desired * self._mass + self._kf * state.x2 + state.friction_n
         force = self._aa * state.x3 - self._ab * state.x4
         return self._hold_reference(state, self.hold.release_rate_per_s * (target - force))
