@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from rig.config import ConfigError, load_config
-from rig.simulate import records_to_columns, simulate
+from rig.outcome import records_to_columns
+from rig.simulate import simulate
 
 UDP = Path(__file__).resolve().parents[2] / "configs" / "emulator-udp.yaml"
 MODELLED = ("simulate.sensors=modelled", "logging.enabled=false")
