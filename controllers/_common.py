@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .types import CylinderParams
+from .types import CylinderParams, ValveLayout
 
 SUPPLY_BRANCH = 1.0   # spool sign that connects a chamber to Ps
 EXHAUST_BRANCH = -1.0  # spool sign that connects a chamber to Pe
@@ -19,7 +19,7 @@ def saturate(u: float, limit: float) -> float:
     return 0.0
 
 
-def check_layout(cylinder: CylinderParams, expected: object, law: str) -> None:
+def check_layout(cylinder: CylinderParams, expected: ValveLayout, law: str) -> None:
     """A law written for one valve layout refuses a cylinder wired for the other."""
     if cylinder.layout is not expected:
         raise ValueError(

@@ -47,8 +47,9 @@ class EstimatorParams:
             raise ValueError(f"window must be at least 4 samples for a quadratic fit, got {self.window}")
 
 
-def _is_missing(position: float | None) -> bool:
-    return position is None or position != position
+def _taken(position: float | None) -> float | None:
+    """The position as a float, or None when there is none (None or NaN: no frame this cycle)."""
+    return None if position is None or position != position else float(position)
 
 
 GAP_PERIODS = 5   # longer without a position: stop extrapolating, restart on the next position
@@ -66,40 +67,41 @@ class TrackingObserver:
         self.reset()
 
     def reset(self, position_m: float | None = None) -> None:
-        self._initialised = not _is_missing(position_m)
-        self._p = float(position_m) if self._initialised else 0.0
+        position = _taken(position_m)
+        self._initialised = position is not None
+        self._p = position if position is not None else 0.0
         self._v = 0.0
         self._a = 0.0
-        self._t: float | None = None
+        self._t: float | None = None              # both None until the first update after a reset
         self._t_measured: float | None = None     # time and value of the last position taken in
         self._p_measured = self._p
 
     def update(self, t_s: float, position_m: float | None) -> tuple[float, float, float]:
-        measured = not _is_missing(position_m)
+        position = _taken(position_m)
         if not self._initialised:
-            if measured:
-                self._p = self._p_measured = float(position_m)
+            if position is not None:
+                self._p = self._p_measured = position
                 self._t = self._t_measured = t_s
                 self._initialised = True
             return self._p, self._v, self._a
-        if self._t is None:                       # reset with a position: it counts as measured now
+        if self._t is None or self._t_measured is None:   # reset with a position: it counts as measured now
             self._t = self._t_measured = t_s
         dt = t_s - self._t
         if t_s - self._t_measured > self._max_gap_s:
-            return self._across_gap(t_s, dt, position_m)
+            return self._across_gap(t_s, dt, position, self._t_measured)
         if dt > 0.0:  # predict to t (a non-increasing t only corrects)
             self._p += (self._v + 0.5 * self._a * dt) * dt
             self._v += self._a * dt
             self._t = t_s
-        if measured:
-            residual = position_m - self._p
+        if position is not None:
+            residual = position - self._p
             self._p += self._l1 * residual
             self._v += self._l2 * residual
             self._a += self._l3 * residual
-            self._t_measured, self._p_measured = t_s, float(position_m)
+            self._t_measured, self._p_measured = t_s, position
         return self._p, self._v, self._a
 
-    def _across_gap(self, t_s: float, dt: float, position_m: float | None) -> tuple[float, float, float]:
+    def _across_gap(self, t_s: float, dt: float, position: float | None, t_measured: float) -> tuple[float, float, float]:
         """No position for more than a few periods (a stalled loop or device, lost frames).
 
         The acceleration is not extrapolated (it is unknown: 0) and the velocity is held; the
@@ -109,10 +111,10 @@ class TrackingObserver:
         if dt > 0.0:
             self._p += self._v * dt
             self._t = t_s
-        if not _is_missing(position_m):
-            self._v = (float(position_m) - self._p_measured) / (t_s - self._t_measured)
-            self._p = float(position_m)
-            self._t_measured, self._p_measured = t_s, float(position_m)
+        if position is not None:
+            self._v = (position - self._p_measured) / (t_s - t_measured)
+            self._p = position
+            self._t_measured, self._p_measured = t_s, position
         return self._p, self._v, self._a
 
 
@@ -147,17 +149,19 @@ class SlidingPolyFit:
         self._samples: list[float] = []
         self._estimate = (0.0, 0.0, 0.0)
         self._t: float | None = None
-        if not _is_missing(position_m):
-            self._samples = [float(position_m)] * self.params.window
-            self._estimate = (float(position_m), 0.0, 0.0)
+        position = _taken(position_m)
+        if position is not None:
+            self._samples = [position] * self.params.window
+            self._estimate = (position, 0.0, 0.0)
 
     def update(self, t_s: float, position_m: float | None) -> tuple[float, float, float]:
         n, period = self.params.window, self.params.sample_period_s
+        position = _taken(position_m)
         if not self._samples:
-            if _is_missing(position_m):
+            if position is None:
                 return self._estimate
-            self._samples = [float(position_m)] * n
-            self._estimate = (float(position_m), 0.0, 0.0)
+            self._samples = [position] * n
+            self._estimate = (position, 0.0, 0.0)
             self._t = t_s
             return self._estimate
         steps = 1 if self._t is None else max(0, round((t_s - self._t) / period))
@@ -167,10 +171,10 @@ class SlidingPolyFit:
             self._push(p + (v + 0.5 * a * tau) * tau)
         if steps > 0:
             tau = steps * period
-            self._push(p + (v + 0.5 * a * tau) * tau if _is_missing(position_m) else float(position_m))
+            self._push(p + (v + 0.5 * a * tau) * tau if position is None else position)
             self._t = t_s if self._t is None else self._t + steps * period
-        elif not _is_missing(position_m):  # same slot again: replace the newest value
-            self._samples[-1] = float(position_m)
+        elif position is not None:  # same slot again: replace the newest value
+            self._samples[-1] = position
         samples = self._samples
         self._estimate = (
             sum(w * y for w, y in zip(self._wp, samples, strict=True)),

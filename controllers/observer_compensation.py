@@ -85,7 +85,7 @@ class ObserverCompensation:
         self._umax = cylinder.max_spool_m
         # Settling on a reference at rest: the gains of faster poles, as the extra the inner law lacks.
         inner_gains = getattr(getattr(inner, "params", None), "gains", None)
-        self._extra_gains = None
+        self._extra_gains: tuple[float, ...] | None = None
         self._outer = None if not inner_gains or not inner_gains[2] > 0.0 else (
             inner_gains[0] / inner_gains[2], inner_gains[1] / inner_gains[2])
         if settle_gains is not None and inner_gains is not None:
@@ -114,7 +114,7 @@ class ObserverCompensation:
         elif mode is Mode.RELEASE:
             reference = self._release_reference(estimated, reference)
         elif self._extra_gains is not None and not self._reference_moves(reference):
-            reference = self._stiffer(estimated, reference)
+            reference = self._stiffer(estimated, reference, self._extra_gains)
         command = self.inner.update(t, estimated, reference)
         if mode is Mode.BREAKAWAY:
             return Command(command.spool_m, breakaway=True, requested_m=command.requested_m)
@@ -187,10 +187,10 @@ class ObserverCompensation:
         accel = state.a if state.a == state.a else 0.0
         return Reference(state.x1, state.x2, accel, force_rate * self._inv_m)
 
-    def _stiffer(self, state: State, reference: Reference) -> Reference:
+    def _stiffer(self, state: State, reference: Reference, extra_gains: tuple[float, ...]) -> Reference:
         """Settling on a reference at rest: omega adds the extra gains, so the error dynamics have the
         settle poles (a stiff position loop for the last fraction of a millimetre, as positioners do)."""
-        k1, k2, k3 = self._extra_gains
+        k1, k2, k3 = extra_gains
         accel = state.a if state.a == state.a else 0.0
         extra = (k1 * (state.x1 - reference.theta1) + k2 * (state.x2 - reference.theta2)
                  + k3 * (accel - reference.theta3))

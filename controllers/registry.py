@@ -61,7 +61,8 @@ class ControllerSettings:
 
     def __post_init__(self) -> None:
         validate_poles(self.poles)
-        mode = {True: "paper", False: "off"}.get(self.friction_compensation, self.friction_compensation)
+        aliases: dict[object, str] = {True: "paper", False: "off"}
+        mode = aliases.get(self.friction_compensation, self.friction_compensation)
         if mode not in COMPENSATION_MODES:
             raise ValueError(f"friction_compensation must be one of {', '.join(COMPENSATION_MODES)} "
                              f"(or true = paper), got {self.friction_compensation!r}")

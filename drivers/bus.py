@@ -36,6 +36,7 @@ def open_bus(can_settings: Mapping[str, Any] | None = None) -> can.BusABC:
 
 
 def _open_error_line(kwargs: Mapping[str, Any], error: BaseException) -> str:
+    resolved: Mapping[str, Any]
     try:
         resolved = can.util.load_config(config=dict(kwargs))
     except Exception:  # the same bad interface name fails here too; show what was given

@@ -156,6 +156,8 @@ class ValveAmplifier(_SyncAnswers[ValveStatusMeasurement]):
         setpoint_codec = protocol.require_signals(f"{prefix}_Setpoint", ("ControlWord", "Setpoint"))
         self._encode = setpoint_codec.encode_values
         spool = setpoint_codec.signals[1]
+        if spool.minimum is None or spool.maximum is None:
+            raise ValueError(f"DBC: {prefix}_Setpoint.Setpoint needs a range (the setpoint is clamped to it)")
         self.setpoint_min_m = float(spool.minimum)
         self.setpoint_max_m = float(spool.maximum)
         status_codec = protocol.codec(self.status_message)

@@ -47,7 +47,10 @@ def variable(od: ObjectDictionary, index: int, subindex: int = 0) -> ODVariable:
 
 def default(od: ObjectDictionary, index: int, subindex: int = 0) -> int:
     var = variable(od, index, subindex)
-    return var.value if var.value is not None else var.default
+    value = var.value if var.value is not None else var.default
+    if not isinstance(value, int):
+        raise ValueError(f"EDS entry {index:#06x}:{subindex} has no integer value (got {value!r})")
+    return value
 
 
 def pdo_mapping(od: ObjectDictionary, map_index: int) -> list[MappedObject]:

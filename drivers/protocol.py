@@ -203,30 +203,44 @@ class CanProtocol:
 
     # -- DBC attributes -----------------------------------------------------
     def attribute(self, message_name: str, attribute: str) -> int | float | None:
+        """A message's numeric DBC attribute (or the attribute's default); None when neither exists."""
         message = self.database.get_message_by_name(message_name)
         value = message.dbc.attributes.get(attribute) if message.dbc else None
         if value is not None:
-            return value.value
-        definition = self.database.dbc.attribute_definitions.get(attribute)
-        return definition.default_value if definition else None
+            return _number(value.value, f"{message_name}.{attribute}")
+        specifics = self.database.dbc
+        definition = specifics.attribute_definitions.get(attribute) if specifics else None
+        if definition is None or definition.default_value is None:
+            return None
+        return _number(definition.default_value, f"{attribute} (default)")
+
+    def _required(self, message_name: str, attribute: str) -> int | float:
+        value = self.attribute(message_name, attribute)
+        if value is None:
+            raise ValueError(f"DBC: {message_name} has no {attribute} and the attribute no default")
+        return value
 
     @property
     def encoder_resolution_m(self) -> float:
         signal = self.database.get_message_by_name("Encoder_Position").get_signal_by_name("Position")
-        return float(signal.dbc.attributes["ResolutionMetresPerCount"].value)
+        if signal.dbc is None:
+            raise ValueError("DBC: Encoder_Position.Position has no ResolutionMetresPerCount")
+        return float(_number(signal.dbc.attributes["ResolutionMetresPerCount"].value, "ResolutionMetresPerCount"))
 
     @property
     def bitrate(self) -> int:
-        return int(self.database.dbc.attributes["Baudrate"].value)
+        if self.database.dbc is None:
+            raise ValueError("DBC: no Baudrate attribute")
+        return int(_number(self.database.dbc.attributes["Baudrate"].value, "Baudrate"))
 
     def heartbeat_period_s(self, role: str) -> float:
         name = f"Heartbeat_{_dbc_node_of_role(role)}"
-        return float(self.attribute(name, "GenMsgCycleTime")) / 1000.0
+        return float(self._required(name, "GenMsgCycleTime")) / 1000.0
 
     def _sync_dividers(self, overrides: Mapping[str, int]) -> dict[str, int]:
         dividers = {}
         for message in self.database.messages:
-            kind = int(self.attribute(message.name, "TransmissionType"))
+            kind = int(self._required(message.name, "TransmissionType"))
             if 1 <= kind <= SYNC_COUNTER_MAX:
                 dividers[message.name] = kind
         for name, n in overrides.items():
@@ -261,7 +275,7 @@ class CanProtocol:
             if divider is not None:
                 frames.append(ScheduledFrame(name, length, 1.0 / divider))
             elif self.attribute(name, "TransmissionType") == TRANSMISSION_TIMER:
-                cycle_s = float(self.attribute(name, "GenMsgCycleTime")) / 1000.0
+                cycle_s = float(self._required(name, "GenMsgCycleTime")) / 1000.0
                 frames.append(ScheduledFrame(name, length, period_s / cycle_s))
         return frames
 
@@ -292,12 +306,21 @@ def _dbc_node_of_role(role: str) -> str:
     raise ValueError(f"unknown node role {role!r} (one of {', '.join(ROLE_OF_DBC_NODE.values())})")
 
 
+def _number(value: object, what: str) -> int | float:
+    if isinstance(value, int | float):
+        return value
+    raise ValueError(f"DBC: {what} is {value!r}, not a number")
+
+
 @lru_cache(maxsize=4)
 def _load_database(path: str) -> cantools.database.can.Database:
     try:
-        return cantools.database.load_file(path, database_format="dbc", strict=True)
+        database = cantools.database.load_file(path, database_format="dbc", strict=True)
     except (OSError, cantools.database.UnsupportedDatabaseFormatError, ValueError) as error:
         raise ValueError(f"cannot load DBC {path}: {str(error).splitlines()[0]}") from None
+    if not isinstance(database, cantools.database.can.Database):
+        raise ValueError(f"cannot load DBC {path}: not a CAN database")
+    return database
 
 
 def _default_node_ids(database: cantools.database.can.Database) -> dict[str, int]:

@@ -22,7 +22,7 @@ import mmap
 import os
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from io import BytesIO
 
@@ -128,7 +128,7 @@ class _Scanner:
         self.chunk_order: list[int] = []            # offsets of every chunk seen (good or bad), file order
         self.bad_chunks: dict[int, int] = {}        # offset -> index into result.damage
         self.cycle_channels: set[int] = set()
-        self.index_counts: dict[int, int] = {}      # chunk offset -> /cycle messages per its MessageIndex
+        self.index_counts: dict[int, int | None] = {}   # chunk offset -> /cycle messages per its MessageIndex
 
     def run(self) -> ScanResult:
         self._forward(len(MAGIC))
@@ -428,7 +428,7 @@ def _chunk_records(raw: bytes) -> Iterator[McapRecord]:
         pos = end
 
 
-_READERS = {
+_READERS: dict[int, Callable[..., McapRecord]] = {
     Opcode.SCHEMA: lambda s, n: Schema.read(s),
     Opcode.CHANNEL: lambda s, n: Channel.read(s),
     Opcode.MESSAGE: lambda s, n: Message.read(s, n),

@@ -143,7 +143,7 @@ def _cycle_columns(raw: _Raw, schema_text: str) -> tuple[dict[str, np.ndarray], 
     table = np.frombuffer(b"".join(payloads), dtype=dtype)
     order = np.argsort(times, kind="stable")
     table, times = table[order], times[order]
-    return {name: np.ascontiguousarray(table[name]) for name in dtype.names}, times
+    return {name: np.ascontiguousarray(table[name]) for name in dtype.names or ()}, times
 
 
 def _share_unknown_losses(damage: list[Damage], expected: int | None, read: int) -> list[Damage]:
@@ -156,7 +156,12 @@ def _share_unknown_losses(damage: list[Damage], expected: int | None, read: int)
 
 
 def _frames(payloads: list[bytes]) -> Frames:
-    cycles, stamps, ids, flags, dlcs, data = [], [], [], [], [], []
+    cycles: list[int] = []
+    stamps: list[float] = []
+    ids: list[int] = []
+    flags: list[int] = []
+    dlcs: list[int] = []
+    data: list[bytes] = []
     for payload in payloads:
         _, cycle, s, i, f, d, blob = unpack_can_columns(payload)
         cycles.extend([cycle] * len(s))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from typing import Any
 
 import yaml
@@ -15,6 +16,7 @@ MAX_SPOOL_KEY = "max_spool_m"
 
 def _find_key(tree: Any, key: str) -> Any:
     """The first value stored under `key` anywhere in a nested dict/list (depth first)."""
+    children: Iterable[Any]
     if isinstance(tree, dict):
         if key in tree:
             return tree[key]

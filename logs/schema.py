@@ -19,6 +19,7 @@ import operator
 import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -180,7 +181,7 @@ class CdrReader:
         self._data = memoryview(payload)[_HEADER_SIZE:]
         self._offset = 0
 
-    def scalar(self, code: str) -> object:
+    def scalar(self, code: str) -> Any:   # what struct unpacks for `code`
         size = struct.calcsize(code)
         self._offset = _align(self._offset, size)
         (value,) = struct.unpack_from("<" + code, self._data, self._offset)
@@ -223,8 +224,8 @@ def pack_event(event: Event) -> bytes:
 
 def unpack_event(payload: bytes) -> Event:
     r = CdrReader(payload)
-    t_s = float(r.scalar("d"))  # type: ignore[arg-type]
-    level = EventLevel(int(r.scalar("B")))  # type: ignore[call-overload]
+    t_s = float(r.scalar("d"))
+    level = EventLevel(int(r.scalar("B")))
     return Event(t_s=t_s, level=level, kind=r.string(), message=r.string())
 
 
@@ -248,8 +249,8 @@ def unpack_stats(payload: bytes) -> LoopStats:
     r = CdrReader(payload)
     values = {f.name: r.scalar(f.code) for f in STATS_FIELDS}
     keys = r.string_sequence()
-    extra = dict(zip(keys, (float(v) for v in r.sequence("d")), strict=True))  # type: ignore[arg-type]
-    return LoopStats(**values, extra=extra)  # type: ignore[arg-type]
+    extra = dict(zip(keys, (float(v) for v in r.sequence("d")), strict=True))
+    return LoopStats(**values, extra=extra)
 
 
 # ---------------------------------------------------------------- /can
@@ -319,8 +320,8 @@ def pack_can(t_s: float, cycle: int, frames: Sequence[CanFrame]) -> bytes:
 
 def unpack_can(payload: bytes) -> tuple[float, int, list[CanFrame]]:
     r = CdrReader(payload)
-    t_s = float(r.scalar("d"))  # type: ignore[arg-type]
-    cycle = int(r.scalar("q"))  # type: ignore[call-overload]
+    t_s = float(r.scalar("d"))
+    cycle = int(r.scalar("q"))
     stamps = r.sequence("d")
     ids = r.sequence("I")
     flags = r.sequence("B")

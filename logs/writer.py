@@ -114,7 +114,8 @@ PUSH_EVERY_BYTES = 4096   # ~10 cycles of records and frames
 class _WriterBase:
     """Shared: opening, time stamps and the context manager."""
 
-    _t0_ns: int
+    def __init__(self, header: RunHeader) -> None:
+        self._t0_ns = header.start_time_ns
 
     def _log_time(self, t_s: float) -> int:
         return self._t0_ns + int(t_s * 1e9)
@@ -148,7 +149,7 @@ class LogWriter(_WriterBase):
     """MCAP run log written by a separate process, fed through a pipe."""
 
     def __init__(self, header: RunHeader) -> None:
-        self._t0_ns = header.start_time_ns
+        super().__init__(header)
         self._path = header.path
         self._failed: str | None = None
         self._closed = False
@@ -305,7 +306,7 @@ class InProcessLogWriter(_WriterBase):
     """The same log written in the caller's process (rig simulate: no deadlines)."""
 
     def __init__(self, header: RunHeader) -> None:
-        self._t0_ns = header.start_time_ns
+        super().__init__(header)
         self._path = header.path
         self._failed: str | None = None
         self._closed = False

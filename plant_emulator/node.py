@@ -133,10 +133,11 @@ class EmulatorNode:
         self.time = ModelTime(plant, params.period_s, params.lockstep)
         self.devices: dict[str, EmulatedDevice] = {role: self._make_device(role) for role in params.roles()}
         self.valves: list[ValveDevice] = [d for d in self.devices.values() if isinstance(d, ValveDevice)]
-        self.encoder = self.devices.get("encoder")
-        self.pressures = self.devices.get("pressures")
+        encoder, pressures = self.devices.get("encoder"), self.devices.get("pressures")
+        self.encoder = encoder if isinstance(encoder, EncoderDevice) else None
+        self.pressures = pressures if isinstance(pressures, PressureDevice) else None
         self.roles = tuple(self.devices)
-        self._handlers: dict[int, Callable[[can.Message], None]] = self._routes()
+        self._handlers: dict[int, Callable[[can.Message], object]] = self._routes()
         self._started_s: float | None = None
         self._now_s = 0.0
         self._last_sync_t_s: float | None = None    # model time of the last SYNC answered
@@ -164,9 +165,9 @@ class EmulatorNode:
             return PressureDevice(*args)
         return ValveDevice(*args, index=VALVE_ROLES.index(role), max_spool_m=self.plant.params.cylinder.max_spool_m)
 
-    def _routes(self) -> dict[int, Callable[[can.Message], None]]:
+    def _routes(self) -> dict[int, Callable[[can.Message], object]]:
         ids = self.protocol.ids
-        routes: dict[int, Callable[[can.Message], None]] = {
+        routes: dict[int, Callable[[can.Message], object]] = {
             ids.sync: self._on_sync, ids.nmt: self._on_nmt, ids.estop: self._on_estop,
             ids.heartbeat["rig"]: self._on_rig_heartbeat,
         }
@@ -368,6 +369,8 @@ class EmulatorNode:
         if key not in cache:
             codec = self.protocol.codec(message)
             layout = codec.signals[codec.index(signal)]
+            if layout.minimum is None or layout.maximum is None:
+                raise ValueError(f"DBC: {message}.{signal} needs a range (the emulator clips to it)")
             cache[key] = (float(layout.minimum), float(layout.maximum))
         return cache[key]
 

@@ -11,6 +11,7 @@ sends what the devices hand it.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -206,7 +207,7 @@ class PressureDevice(EmulatedDevice):
     def _configure_dictionary(self, settings: DeviceSettings) -> None:
         super()._configure_dictionary(settings)
         for sub, signal in ((1, "PressureA"), (2, "PressureB"), (3, "PressureSupply")):
-            self.dictionary.on_read(0x7130, sub, lambda signal=signal: self.tpdo.raw(signal))
+            self.dictionary.on_read(0x7130, sub, functools.partial(self.tpdo.raw, signal))
 
 
 class ValveDevice(EmulatedDevice):

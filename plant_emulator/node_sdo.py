@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import struct
 from collections.abc import Callable
+from typing import Any
 
 from canopen import objectdictionary
 from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
@@ -32,9 +33,11 @@ ABORT_VALUE_HIGH = 0x06090031
 ABORT_VALUE_LOW = 0x06090032
 ABORT_DEVICE_STATE = 0x08000022
 ABORT_GENERAL = 0x08000000
+ABORT_NO_DATA = 0x08000024
 
+Value = int | float | str | bytes | bytearray   # what an entry holds (canopen decodes by its data type)
 ReadHook = Callable[[], int]
-WriteHook = Callable[[int], None]   # raise SdoAbortedError to refuse the value
+WriteHook = Callable[[Any], None]   # gets the entry's decoded value (ints here); raise SdoAbortedError to refuse it
 
 logger = logging.getLogger(__name__)
 
@@ -44,13 +47,13 @@ class DeviceDictionary:
 
     def __init__(self, od: ObjectDictionary) -> None:
         self.object_dictionary = od
-        self._values: dict[tuple[int, int], int | bytes | str] = {}
-        self._power_on: dict[tuple[int, int], int | bytes | str] = {}
+        self._values: dict[tuple[int, int], Value] = {}
+        self._power_on: dict[tuple[int, int], Value] = {}
         self._reads: dict[tuple[int, int], ReadHook] = {}
         self._writes: dict[tuple[int, int], WriteHook] = {}
 
     # -- device side (no access checks) --------------------------------------------------
-    def value(self, index: int, subindex: int = 0) -> int:
+    def value(self, index: int, subindex: int = 0) -> Value:
         key = (index, subindex)
         hook = self._reads.get(key)
         if hook is not None:
@@ -58,7 +61,10 @@ class DeviceDictionary:
         if key in self._values:
             return self._values[key]
         var = self.variable(index, subindex)
-        return var.value if var.value is not None else var.default
+        value = var.value if var.value is not None else var.default
+        if value is None:
+            raise SdoAbortedError(ABORT_NO_DATA)
+        return value
 
     def set_value(self, index: int, subindex: int, value: int) -> None:
         """Set a value as the device itself does (power-on settings, identity)."""
@@ -123,7 +129,7 @@ class DeviceDictionary:
             if len(data) < size:
                 raise SdoAbortedError(ABORT_LENGTH_LOW)
         value = var.decode_raw(bytes(data))
-        if var.data_type in objectdictionary.NUMBER_TYPES:
+        if var.data_type in objectdictionary.NUMBER_TYPES and isinstance(value, int | float):
             if var.max is not None and value > var.max:
                 raise SdoAbortedError(ABORT_VALUE_HIGH)
             if var.min is not None and value < var.min:
@@ -151,7 +157,7 @@ class SdoEndpoint:
         self.tx_id = 0x580 + node_id
         self.dictionary = dictionary
         self.server = SdoServer(self.rx_id, self.tx_id, dictionary)
-        self.server.network = _Outlet(send)
+        self.server.network = _Outlet(send)   # type: ignore[assignment]  # SdoServer only calls send_message
         self.server._index, self.server._subindex = 0, 0   # an abort before any request names 0000:00
         self.requests = 0
 

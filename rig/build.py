@@ -72,8 +72,8 @@ def plant_params(plant: cfg.Plant) -> PlantParams:
         friction=FrictionParams(
             static_n=friction.static_n,
             coulomb_n=friction.coulomb_n,
-            static_profile=tuple(map(tuple, friction.static_profile)) if friction.static_profile else None,
-            coulomb_profile=tuple(map(tuple, friction.coulomb_profile)) if friction.coulomb_profile else None,
+            static_profile=tuple((x, f) for x, f in friction.static_profile) if friction.static_profile else None,
+            coulomb_profile=tuple((x, f) for x, f in friction.coulomb_profile) if friction.coulomb_profile else None,
         ),
         valve=ValveParams(
             time_constant_s=valve.time_constant_s,
@@ -187,11 +187,11 @@ def trajectory(config: cfg.RigConfig) -> Trajectory:
 def safety_limits(config: cfg.RigConfig) -> SafetyLimits:
     s = config.safety
     return SafetyLimits(
-        soft_limits_m=tuple(s.soft_limits_m),
+        soft_limits_m=s.soft_limits_m,
         braking_mps2=s.braking_mps2,
         following_error_m=s.following_error_m,
         stale_cycles=s.stale_cycles,
-        pressure_range_pa=tuple(s.pressure_range_pa),
+        pressure_range_pa=s.pressure_range_pa,
         max_spool_m=config.plant.valve.max_spool_m,
     )
 

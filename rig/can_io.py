@@ -102,7 +102,7 @@ class CanRig:
         self.heartbeats.start()
         while time.perf_counter() < deadline:
             self.heartbeat.tick()
-            self.router.receive_until(self._port, min(deadline, time.perf_counter() + 0.02), clock=time.perf_counter)
+            self.router.receive_until(self._bus_port(), min(deadline, time.perf_counter() + 0.02), clock=time.perf_counter)
             if all(self._operational(role) for role in self.device_roles):
                 self._frames.clear()
                 return
@@ -160,7 +160,7 @@ class CanRig:
             return encoder.fresh(counter) and pressures.fresh(counter) and all(v.fresh(counter) for v in due_valves)
 
         deadline = time.perf_counter() + self.settings.lockstep_wait_s if self.settings.lockstep else wait_until_s
-        self.router.receive_until(self._port, deadline, answered, clock=time.perf_counter)
+        self.router.receive_until(self._bus_port(), deadline, answered, clock=time.perf_counter)
         received = encoder.fresh(counter) + pressures.fresh(counter) + sum(v.fresh(counter) for v in due_valves)
         enc, press = encoder.read(), pressures.read()
         fresh_position = self._new_enough(enc, "encoder")
@@ -200,12 +200,12 @@ class CanRig:
             valve.send_setpoint(u, enable=True)
 
     def fault(self, now_s: float) -> str | None:
-        if self.estop.triggered:
-            event = self.estop.event
-            return f"e-stop frame from node {event.source_node:#04x} (reason {event.reason})"
+        estop = self.estop.event if self.estop.triggered else None
+        if estop is not None:
+            return f"e-stop frame from node {estop.source_node:#04x} (reason {estop.reason})"
         if self.emcy.active:
-            role, event = next(iter(self.emcy.active.items()))
-            return f"EMCY from {role} (node {event.node_id:#04x}): error code {event.error_code:#06x}"
+            role, emcy = next(iter(self.emcy.active.items()))
+            return f"EMCY from {role} (node {emcy.node_id:#04x}): error code {emcy.error_code:#06x}"
         for fault in self.heartbeats.check():
             return f"heartbeat of {fault.role} (node {fault.node_id:#04x}) {fault.kind} for {fault.age_s:.3f} s"
         for valve in self.valves:
@@ -239,6 +239,11 @@ class CanRig:
         return report
 
     # ------------------------------------------------------------ frames
+
+    def _bus_port(self) -> BusPort:
+        if self._port is None:
+            raise RigIOError("the bus is not open (configure first)")
+        return self._port
 
     def bus_load(self) -> float:
         elapsed = time.perf_counter() - self._bits_since

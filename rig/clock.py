@@ -119,16 +119,24 @@ def realtime_request(settings: RealtimeSettings, role: Role, allowed: set[int] |
 
 
 class RealtimeSettings(Protocol):
-    """loop.realtime of the config (rig.config.Realtime)."""
+    """loop.realtime of the config (rig.config.Realtime), read only."""
 
-    enabled: bool
-    sched_fifo: bool
-    priority: int
-    emulator_priority: int
-    cpu: int | str | None
-    emulator_cpu: int | str | None
-    lock_memory: bool
-    gc: str
+    @property
+    def enabled(self) -> bool: ...
+    @property
+    def sched_fifo(self) -> bool: ...
+    @property
+    def priority(self) -> int: ...
+    @property
+    def emulator_priority(self) -> int: ...
+    @property
+    def cpu(self) -> int | str | None: ...
+    @property
+    def emulator_cpu(self) -> int | str | None: ...
+    @property
+    def lock_memory(self) -> bool: ...
+    @property
+    def gc(self) -> str: ...
 
 
 @dataclass

@@ -388,7 +388,7 @@ class Loop(_Section):
 def safety_limit(default: Any, *, ordinary_le: float | None = None, ordinary_ge: float | None = None,
                  **bounds: Any) -> Any:
     """A safety key: hard bounds (a value past them is refused) and an ordinary bound (past it: safety.widen)."""
-    extra = {k: v for k, v in (("ordinary_le", ordinary_le), ("ordinary_ge", ordinary_ge)) if v is not None}
+    extra: dict[str, Any] = {k: v for k, v in (("ordinary_le", ordinary_le), ("ordinary_ge", ordinary_ge)) if v is not None}
     return Field(default, json_schema_extra=extra or None, **bounds)
 
 

@@ -45,7 +45,7 @@ def node_params(config: cfg.RigConfig) -> NodeParams:
         eds={role: getattr(config.devices, role).eds for role in _ROLES if getattr(config.devices, role).eds},
         without_sdo=frozenset(role for role in _ROLES if getattr(config.devices, role).driver == "dbc"),
         absent=frozenset(emulator.absent),
-        device_types=dict(emulator.device_types),
+        device_types={str(role): value for role, value in emulator.device_types.items()},
     )
 
 
