@@ -127,7 +127,7 @@ class Session:
                                 sensor_wait_s=config.loop.sensor_wait_s,
                                 overrun_trip_after=config.loop.overrun_trip_after,
                                 arm_fresh_cycles=config.loop.arm_fresh_cycles)
-        io = _FaultResetOnStart(self.io())
+        io: _FaultResetOnStart | _ValveDisabled = _FaultResetOnStart(self.io())
         if not arm_valve:
             io = _ValveDisabled(io)
         lockstep = self.sim or self._io_factory is not None or config.loop.lockstep

@@ -217,6 +217,10 @@ def step_bus(session: Session, settings: Settings) -> StepResult:
     io = session.io()
     try:
         io.configure(0.0)     # NMT start and every device's heartbeat, or one line naming the silent ones
+        from rig.can_io import CanRig
+
+        if not isinstance(io, CanRig):
+            raise TypeError("the bus step needs the rig's CAN devices")
         states = {r: _state_name(io.heartbeats.status(r).state) for r in roles}
     except Exception as exc:
         io.make_safe()

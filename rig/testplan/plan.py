@@ -46,6 +46,10 @@ CHECKS = ("trip", "safe_command")
 _NAME = re.compile(r"[A-Za-z0-9_.+-]+")
 
 
+Target = Literal["sim", "emulator", "bus"]
+TARGETS: tuple[Target, ...] = ("sim", "emulator", "bus")
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -120,7 +124,7 @@ class Scenario(_Strict):
     realtime: bool = False                          # emulator target: wall clock instead of lockstep
     matrix: dict[str, list[Any]] = Field(default_factory=dict)
     criteria: dict[str, Any] = Field(default_factory=dict)
-    targets: list[Literal["sim", "emulator", "bus"]] = Field(default_factory=lambda: ["sim", "emulator", "bus"])
+    targets: list[Target] = Field(default_factory=lambda: list(TARGETS))
     timeout_s: float = Field(300.0, gt=0)
 
     @field_validator("name")
