@@ -49,7 +49,7 @@ def cycle_record_bytes() -> int:
 def estimate_log_bytes(duration_s: float, period_s: float, frames_per_cycle: float) -> LogEstimate:
     """An upper bound of the log's size (uncompressed, with margin) for a run of duration_s."""
     cycles = int(duration_s / period_s) + 1
-    per_cycle = cycle_record_bytes() + MESSAGE_OVERHEAD_BYTES
+    per_cycle: float = cycle_record_bytes() + MESSAGE_OVERHEAD_BYTES
     if frames_per_cycle > 0:
         per_cycle += MESSAGE_OVERHEAD_BYTES + CAN_MESSAGE_HEADER_BYTES + frames_per_cycle * FRAME_BYTES
     total = FIXED_BYTES + cycles * per_cycle
