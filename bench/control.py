@@ -2,10 +2,12 @@
 
 Every row runs `rig simulate` (1 kHz, configs/emulator-udp.yaml with
 simulate.sensors=modelled: 1 um encoder, 200 Pa pressure noise) once per design:
-off, paper (Section 6), observer (lumped), observer (coulomb). Cells: max |error|
-(cosine rows) or the hold figures (move-and-hold rows: max |error| from 0.5 s
-after the move to the end of the hold, and the number of velocity sign changes
-during the hold beyond the encoder's noise), "trip" when the run tripped.
+off, paper (Section 6), observer (lumped: d^ a random walk) and obs+coulomb (the
+default observer: d^ = Fc^ sign + random walk). Cells: max |error| / RMS (cosine
+rows) or the hold figures (move-and-hold rows: max |error| from 0.5 s after the
+move to the end of the hold, and in brackets the velocity sign changes beyond the
+encoder's noise, 1 count per period, over the whole hold), "trip" when the run
+tripped. --timing: the loop records' control_s (estimation + controller + observer).
 
     .venv/bin/python -m bench.control [--rows cosine|hold|all] [--timing]
 """
@@ -15,7 +17,6 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,18 +77,16 @@ class Outcome:
     hold_error_m: float            # max |error| from SETTLE_S after the move to the end (move rows)
     end_error_m: float
     hold_reversals: int            # velocity sign changes beyond the encoder noise during the hold
-    control_us: float              # median per-cycle cost of controller + observer (timed runs only)
+    control_us: float              # median of the loop records' control_s (estimation + controller + observer)
 
 
-def run(sets: list[str], timed: bool = False) -> Outcome:
+def run(sets: list[str]) -> Outcome:
     config = load_config(CONFIG, MODELLED + sets)
-    if timed:
-        return _timed(config)
     outcome = simulate(config)
     return outcome_of(records_to_columns(outcome.result.records), outcome.trip)
 
 
-def outcome_of(columns: dict[str, np.ndarray], trip: str | None, control_us: float = math.nan) -> Outcome:
+def outcome_of(columns: dict[str, np.ndarray], trip: str | None) -> Outcome:
     t = columns["t_s"]
     error = columns["true_position_m"] - columns["theta1_m"]
     velocity = columns["true_velocity_mps"]
@@ -95,42 +94,13 @@ def outcome_of(columns: dict[str, np.ndarray], trip: str | None, control_us: flo
     during = t >= MOVE_S
     moving = velocity[during][np.abs(velocity[during]) > ENCODER_NOISE_MPS]
     reversals = int(np.sum(np.diff(np.sign(moving)) != 0)) if moving.size else 0
+    control = columns.get("control_s", np.full(t.shape, np.nan))
     return Outcome(
         trip=trip, max_error_m=float(np.max(np.abs(error))), rms_error_m=float(np.sqrt(np.mean(error**2))),
         hold_error_m=float(np.max(np.abs(error[hold]))) if hold.any() else math.nan,
-        end_error_m=float(abs(error[-1])), hold_reversals=reversals, control_us=control_us,
+        end_error_m=float(abs(error[-1])), hold_reversals=reversals,
+        control_us=float(np.nanmedian(control)) * 1e6 if np.isfinite(control).any() else math.nan,
     )
-
-
-def _timed(config) -> Outcome:
-    """The same run with controller.update (observer inside) timed per cycle."""
-    from rig import build
-    from rig.simulate import simulate as simulate_run
-
-    controller = build.controller(config)
-    costs: list[float] = []
-
-    class Timed:
-        layout = controller.layout
-
-        def reset(self) -> None:
-            controller.reset()
-
-        def update(self, t, state, reference):
-            start = time.perf_counter()
-            command = controller.update(t, state, reference)
-            costs.append(time.perf_counter() - start)
-            return command
-
-    original = build.controller
-    build.controller = lambda _config: Timed()
-    try:
-        outcome = simulate_run(config)
-    finally:
-        build.controller = original
-    result = outcome_of(records_to_columns(outcome.result.records), outcome.trip,
-                        control_us=statistics.median(costs) * 1e6 if costs else math.nan)
-    return result
 
 
 def _cell(kind: str, o: Outcome) -> str:
@@ -146,6 +116,7 @@ def main() -> None:
     parser.add_argument("--rows", default="all", help="cosine | hold | pid | all, or a substring of a row")
     parser.add_argument("--designs", default=",".join(DESIGNS), help="comma-separated columns")
     parser.add_argument("--timing", action="store_true", help="also time controller + observer per cycle")
+    parser.add_argument("--repeat", type=int, default=5, help="timed runs per design")
     args = parser.parse_args()
     designs = [d for d in args.designs.split(",") if d]
     rows = [r for r in ROWS if args.rows in ("all", r[0]) or args.rows in r[1]]
@@ -162,11 +133,16 @@ def main() -> None:
                 cells.append(f"refused: {str(exc)[:40]}")
         print(f"| {label} | {' | '.join(cells)} |", flush=True)
     if args.timing:
-        print("\ncontroller + observer per cycle, median [us] (one run each, same process):")
+        print("\nestimation + controller (+ observer) per cycle, the loop records' control_s "
+              "(cosine, Fs 45 / Fc 20; median [us] of each run, runs interleaved, 2 cores shared):")
+        samples: dict[str, list[float]] = {d: [] for d in designs}
+        for _ in range(args.repeat):
+            for design in designs:
+                samples[design].append(run(FS45_FC20 + DESIGNS[design]).control_us)
+        base = statistics.median(samples["off"]) if "off" in samples else math.nan
         for design in designs:
-            o = run(FS45_FC20 + DESIGNS[design], timed=True)
-            print(f"  {design:12s} {o.control_us:6.2f}")
-
+            median = statistics.median(samples[design])
+            print(f"  {design:12s} {median:6.1f} us  ({median / base:4.2f} x off)")
 
 if __name__ == "__main__":
     main()

@@ -69,6 +69,7 @@ class CycleRecord:
     frames_missing: int = 0
     overrun: bool = False
     state: int = int(LoopState.RUN)
+    control_s: float = NAN          # part of compute_s in state estimation + controller.update (observer included)
 
 
 @dataclass(frozen=True, slots=True)

@@ -277,9 +277,11 @@ class RigLoop:
         self._sensor_wait_s = perf() - waiting
         io_out = waiting - triggering
         collected = self.clock.now()
+        estimating = perf()
         state = self.estimation.estimate(deadline - self._t0, sample)            # 3
         reference = trajectory.sample(t)
         command = self.controller.update(t, state, reference)                     # 4
+        control_s = perf() - estimating
         trip = (
             self.stop.reason
             or io.fault(deadline)
@@ -296,6 +298,7 @@ class RigLoop:
         io_out += perf() - sending
         record = _record(cycle, t, reference, state, sample, command, sent, lateness, collected)
         record.io_out_s = io_out
+        record.control_s = control_s
         return record, sample.frames, trip                                        # 7 (by the caller)
 
     def _log_safe_command(self, state: LoopState) -> None:
