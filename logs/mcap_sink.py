@@ -29,6 +29,9 @@ CALIBRATION_ATTACHMENT = "calibration.json"
 DEFAULT_CHUNK_SIZE = 256 * 1024
 # A chunk is also closed after this long, so a killed writer loses at most ~1 s.
 DEFAULT_FLUSH_INTERVAL_S = 1.0
+# ... and at once when the disk's free space gets within this of what the open chunk holds.
+ROOM_MARGIN_BYTES = 64 * 1024
+_MESSAGE_OVERHEAD = 31       # MCAP message record framing
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,6 +98,7 @@ class McapSink:
     channel_ids: list[int] = field(init=False, default_factory=list)
     _last_flush: float = field(init=False, default=0.0)
     _finished: bool = field(init=False, default=False)
+    _pending: int = field(init=False, default=0)      # message bytes added since the last flush (upper bound)
 
     def __post_init__(self) -> None:
         h = self.header
@@ -143,13 +147,30 @@ class McapSink:
 
     def add(self, channel_index: int, log_time_ns: int, payload: bytes) -> None:
         self._writer.add_message(self.channel_ids[channel_index], log_time_ns, payload, log_time_ns)
+        self._pending += len(payload) + _MESSAGE_OVERHEAD
 
     def flush_if_due(self) -> None:
-        """Close the chunk in progress if the flush interval has passed."""
+        """Close the chunk in progress if the flush interval has passed, or now if the disk is running out.
+
+        The chunk in progress lives in memory until it is closed: on a disk that another
+        program fills, waiting for the interval would learn of it up to a second late.
+        Closing it early writes it while it may still fit, or fails now, which trips the
+        loop at its next cycle.
+        """
         now = time.monotonic()
-        if now - self._last_flush >= self.header.flush_interval_s:
+        if now - self._last_flush >= self.header.flush_interval_s or self._short_of_room():
             self._writer.flush()
             self._last_flush = now
+            self._pending = 0
+
+    def _short_of_room(self) -> bool:
+        if not self._pending:
+            return False
+        try:
+            stat = os.fstatvfs(self._stream.fileno())
+        except OSError:
+            return False
+        return stat.f_bavail * stat.f_frsize < self._pending + ROOM_MARGIN_BYTES
 
     def finish(self) -> None:
         if self._finished:

@@ -72,10 +72,15 @@ class CanRig:
 
     # ------------------------------------------------------------ bring-up
 
+    def open(self) -> None:
+        """Open the bus (BusOpenError: a config the bus refuses); `rig run` does it before the loop starts."""
+        if self._port is None:
+            bus = open_bus(dict(self.settings.bus))
+            self._port = BusPort(bus, own_ids=self.protocol.rig_tx_ids(self.settings.layout), health=self.health)
+
     def configure(self, now_s: float) -> None:
         protocol, s = self.protocol, self.settings
-        bus = open_bus(dict(s.bus))
-        self._port = BusPort(bus, own_ids=protocol.rig_tx_ids(s.layout), health=self.health)
+        self.open()
         sink = self._send_frame
         resolution = protocol.encoder_resolution_m
         self.encoder = Encoder(protocol, resolution_m=resolution, zero_offset_m=s.encoder_zero_counts * resolution)

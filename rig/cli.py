@@ -241,10 +241,12 @@ def _run(args: argparse.Namespace) -> int:
     outcome = run(config, duration_s=duration_s, log_path=path, write_log=path is not None,
                   live_view=args.rerun, progress=not (args.quiet or args.json), restore_signals=False)
     _print_summary(outcome.summary, args.json)
+    if outcome.summary.get("log_error"):
+        print(f"rig run: {outcome.summary['log_error']}", file=sys.stderr)
     if outcome.trip:
         print(f"rig run: TRIP: {outcome.trip}", file=sys.stderr)
         return EXIT_TRIP
-    return EXIT_OK
+    return EXIT_USER_ERROR if outcome.summary.get("log_error") else EXIT_OK
 
 
 def _commission(args: argparse.Namespace) -> int:

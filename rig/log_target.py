@@ -65,13 +65,13 @@ def what_the_log_holds(path: Path) -> str:
     from logs.reader import read_run
 
     if not path.exists():
-        return f"{path} was not kept (nothing of the run reached the disk)"
+        return "the log was not kept (nothing of the run reached the disk)"
     try:
         run = read_run(path)
     except LogError:
-        return f"{path} holds nothing readable of the run ({path.stat().st_size} bytes)"
+        return f"the file holds nothing readable of the run ({path.stat().st_size} bytes)"
     if run.n_cycles == 0:
-        return f"{path} holds the run's header but no cycle"
+        return "the file holds the run's header but no cycle"
     t = run.cycles["t_s"]
-    return (f"{path} holds {run.n_cycles} cycles (t {t[0]:.3f}-{t[-1]:.3f} s), readable with `rig report`; "
+    return (f"the file holds {run.n_cycles} cycles (t {t[0]:.3f} to {t[-1]:.3f} s), readable with `rig report`; "
             "the cycles after that were not logged")

@@ -18,7 +18,7 @@ from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopStats
 from logs.sink import Sink
 from rig import build
 from rig.clock import SimulatedClock, WallClock, release_realtime
-from rig.config import RigConfig
+from rig.config import ConfigError, RigConfig
 from rig.loop import RigLoop, StopRequest
 from rig.outcome import RunOutcome, summarize_run
 from rig.process import claim_realtime, stop_on_signals
@@ -36,11 +36,16 @@ def run(
     io = build.can_rig(config)
     rt = config.loop.realtime
     clock = SimulatedClock() if config.loop.lockstep else WallClock(spin_s=rt.spin_s)
+    _open_bus(io)
     writer = None
     path = None
-    if write_log and config.logging.enabled:
-        path = log_path_for(config, "run", log_path)
-        writer = open_run_log(config, path, "run", in_process=False)
+    try:
+        if write_log and config.logging.enabled:
+            path = log_path_for(config, "run", log_path)
+            writer = open_run_log(config, path, "run", in_process=False)
+    except BaseException:
+        io.close()   # nothing was armed: the bus was only opened
+        raise
     logs: list[Sink] = [writer] if writer is not None else []
     if live_view:
         from logs.live import LiveView
@@ -72,8 +77,30 @@ def run(
     if path is not None:
         summary["log"] = str(path)
         if writer is not None and writer.failed:
-            summary["log_error"] = writer.failed
+            summary.update(_log_failure(writer, path, config.loop.period_s))
     return RunOutcome(summary=summary, trip=result.trip, result=result, log_path=path)
+
+
+def _open_bus(io) -> None:
+    """The bus opens before the log and the loop: a bus the config cannot open is one line (exit 2), not a trip."""
+    from drivers.bus import BusOpenError
+
+    try:
+        io.open()
+    except BusOpenError as exc:
+        raise ConfigError(f"can: {exc}") from None
+
+
+def _log_failure(writer, path: Path, period_s: float) -> dict:
+    """What the summary says when the log failed: why, what the file holds (read back), how soon the loop knew."""
+    from rig.log_target import what_the_log_holds
+
+    figures: dict = {"log_error": f"{writer.failed}; {what_the_log_holds(path)}"}
+    failed_at, noticed_at = getattr(writer, "failed_at_s", None), getattr(writer, "noticed_at_s", None)
+    if failed_at is not None and noticed_at is not None:
+        figures["log_failure_noticed_after_s"] = noticed_at - failed_at
+        figures["log_failure_noticed_after_periods"] = (noticed_at - failed_at) / period_s
+    return figures
 
 
 def _final_stats(loop: RigLoop, report: DeviceReport) -> LoopStats:

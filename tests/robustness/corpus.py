@@ -219,6 +219,9 @@ def listed_cases() -> list[Case]:
         cases.append(Case(f"--set {item}", "bad --set", (item,), names=key))
     for item, key, wrong in MISLEADING:
         cases.append(Case(f"message: {item}", "misleading message", (item,), names=key, not_said=wrong))
+    for sets in (("can.interface=socketcan", "can.channel=nosuch0"), ("can.interface=nosuch", "can.channel=x"),
+                 ("can.interface=virtual", "can.bitrate=true")):
+        cases.append(Case(f"bus {' '.join(sets)}", "unusable can.channel", sets, command="run", names="can", base=1))
     for value in ("", " ", "[1,2]", "{a: 1}"):
         cases.append(Case(f"can.channel={value!r}", "unusable can.channel", (f"can.channel={value}",),
                           command="run", names="can.channel", base=1))

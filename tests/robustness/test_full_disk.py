@@ -1,0 +1,192 @@
+"""A full log disk (a tiny tmpfs mounted here): rig simulate and rig run end cleanly and say what the file holds.
+
+- simulate on a disk that fills, and on one already full: one line, the summary still printed;
+- run on a full disk: refused before the bus is even opened (no frame on the bus, valve never armed);
+- run on a disk that fills part-way (another writer fills it): the trip comes at the loop's next cycle
+  after the writer process's failed write, the valve ends disabled, the message says what the file holds.
+
+Needs root (mount); skipped otherwise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import itertools
+import json
+import os
+import subprocess
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import pytest
+
+from drivers.device_side import DeviceSide, SetpointFrame
+from drivers.protocol import CanProtocol
+from logs.reader import read_run
+from rig.cli import EXIT_TRIP, EXIT_USER_ERROR, main
+from rig.config import load_config
+from rig.emulate import build_node, node_params, open_port
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = str(ROOT / "configs" / "paper.yaml")
+_channels = itertools.count()
+
+
+@contextlib.contextmanager
+def tmpfs(size: str) -> Iterator[Path]:
+    where = Path(tempfile.mkdtemp(prefix="rig-hardening-disk-"))
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        where.rmdir()
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+        where.rmdir()
+
+
+def fill(directory: Path, name: str = "filler") -> int:
+    """Write into directory until the disk is full; the bytes written."""
+    written = 0
+    with open(directory / name, "wb", buffering=0) as out:
+        block = b"\0" * 4096
+        try:
+            while True:
+                written += out.write(block)
+        except OSError as exc:
+            assert exc.errno == errno.ENOSPC
+    return written
+
+
+def _one_line(err: str, command: str) -> str:
+    assert "Traceback" not in err, err
+    lines = [line for line in err.splitlines() if line.startswith(f"rig {command}: ")]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="mounting a tmpfs needs root")
+
+
+def test_simulate_on_a_disk_that_fills_prints_the_summary_and_one_line(capsys) -> None:
+    with tmpfs("200k") as disk:
+        code = main(["simulate", PAPER, "--set", f"logging.directory={disk}", "--set", "trajectory.hold_s=8"])
+        out, err = capsys.readouterr()
+        line = _one_line(err, "simulate")
+        logs = list(disk.glob("*.mcap"))
+        holds = read_run(logs[0]).n_cycles if logs else 0
+    assert code == EXIT_USER_ERROR
+    assert "max |position error|" in out           # the summary is still printed
+    assert "log disk full" in line
+    assert (f"holds {holds} cycles" in line) if holds else ("nothing" in line or "not kept" in line), line
+
+
+def test_simulate_on_a_full_disk_prints_the_summary_and_one_line(capsys) -> None:
+    with tmpfs("200k") as disk:
+        fill(disk)
+        code = main(["simulate", PAPER, "--set", f"logging.directory={disk}", "--json"])
+        out, err = capsys.readouterr()
+    line = _one_line(err, "simulate")
+    summary = json.loads(out)
+    assert code == EXIT_USER_ERROR
+    assert "max_abs_error_m" in summary and "log disk full" in summary["log_error"]
+    assert "log disk full" in line and "was not kept" in line, line
+
+
+class Bystander:
+    """Another node on the bus: records every frame the rig sends."""
+
+    def __init__(self, bus_kwargs: dict) -> None:
+        self.bus = can.Bus(**bus_kwargs)
+        self.side = DeviceSide(CanProtocol())
+
+    def frames(self) -> list[can.Message]:
+        seen = []
+        while (msg := self.bus.recv(0.0)) is not None:
+            seen.append(msg)
+        return seen
+
+    def setpoints(self, frames: list[can.Message]) -> list[SetpointFrame]:
+        parsed = [self.side.parse(msg) for msg in frames]
+        return [f for f in parsed if isinstance(f, SetpointFrame)]
+
+
+def _virtual(*sets: str) -> list[str]:
+    channel = f"hardening-disk-{os.getpid()}-{next(_channels)}"
+    return ["--set", "can.interface=virtual", "--set", f"can.channel={channel}", "--set", "can.bitrate=1000000",
+            *[a for s in sets for a in ("--set", s)]]
+
+
+def test_run_on_a_full_disk_is_refused_before_the_bus_is_opened(capsys) -> None:
+    args = _virtual()
+    config = load_config(PAPER, args[1::2])
+    bystander = Bystander(config.can.bus_kwargs())
+    try:
+        with tmpfs("200k") as disk:
+            fill(disk)
+            code = main(["run", PAPER, *args, "--set", f"logging.directory={disk}", "--quiet"])
+            _, err = capsys.readouterr()
+            left = list(disk.glob("*.mcap"))
+        frames = bystander.frames()
+    finally:
+        bystander.bus.shutdown()
+    line = _one_line(err, "run")
+    assert code == EXIT_USER_ERROR and "log disk" in line and "free" in line, line
+    assert frames == [], "the rig sent frames although its log had no room"
+    assert left == []
+
+
+class Emulator:
+    """The emulator's node serving in a background thread."""
+
+    def __init__(self, config) -> None:
+        self.node = build_node(config, open_port(config, node_params(config)))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self.node.run, args=(self._stop.is_set,), daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.node.port.close()
+
+
+def test_run_trips_at_the_next_cycle_after_the_failed_write_and_says_what_the_file_holds(capsys) -> None:
+    # 4 ms period: the emulator shares this interpreter (a thread), as in tests/rig/test_can_io.py.
+    sets = ("loop.period_s=0.004", "loop.sensor_wait_s=0.003", "safety.following_error_m=0.5",
+            "safety.heartbeat_timeout_s=0.5", "loop.realtime.sched_fifo=false", "loop.realtime.lock_memory=false")
+    args = _virtual(*sets)
+    config = load_config(PAPER, args[1::2])
+    emulator, bystander = Emulator(config), Bystander(config.can.bus_kwargs())
+    try:
+        with tmpfs("2m") as disk:
+            filler = threading.Timer(3.0, fill, args=(disk,))   # another program fills the disk mid-run
+            filler.start()
+            try:
+                code = main(["run", PAPER, *args, "--set", f"logging.directory={disk}", "--duration", "6", "--json"])
+            finally:
+                filler.cancel()
+                filler.join()
+            out, err = capsys.readouterr()
+            logs = list(disk.glob("*.mcap"))
+            held = read_run(logs[0]).n_cycles
+        time.sleep(0.05)
+        setpoints = bystander.setpoints(bystander.frames())
+    finally:
+        emulator.stop()
+        bystander.bus.shutdown()
+    summary = json.loads(out)
+    assert code == EXIT_TRIP, err
+    assert "TRIP: log: log disk full" in err and "Traceback" not in err
+    assert f"holds {held} cycles" in summary["log_error"], summary["log_error"]
+    assert 0 < held < summary["cycles"]
+    # The loop asks the writer's status every cycle: it knows at the next one (a VM stall may add a period).
+    assert summary["log_failure_noticed_after_periods"] <= 2, summary
+    assert setpoints and setpoints[-1].setpoint_m == 0.0 and not setpoints[-1].enable
