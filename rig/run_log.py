@@ -13,16 +13,18 @@ from rig.loop import LoopResult
 
 
 def software_version() -> str:
+    """The version a log records: the installed package's (setuptools-scm: the last tag, the commits
+    past it and the commit, as of the install); a source tree never installed asks git instead."""
     try:
-        version = metadata.version("pneumatic-hil-rig")
+        return metadata.version("pneumatic-hil-rig")
     except metadata.PackageNotFoundError:
-        version = "unknown"
+        pass
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                                 cwd=Path(__file__).resolve().parent, timeout=2).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = ""
-    return f"{version}+{commit}" if commit else version
+    return f"unknown+g{commit}" if commit else "unknown"
 
 
 def log_path_for(config: RigConfig, mode: str, explicit: str | Path | None) -> Path:
