@@ -2,9 +2,12 @@
 
 Makes a private network namespace and, inside it, alternates a bare loop (the WallClock's
 sleep-then-spin wait and nothing else) with the full `rig run` loop against a
-fresh `rig emulate` (udp_multicast; pinned to CPU 0, the loop to CPU 1), at 1 kHz
-and 2 kHz (and 2 kHz with a shorter sensor wait), with SCHED_FIFO, pinning, mlockall and the GC frozen where granted.
-Prints lateness median / p99 / p99.9 of both, their ratios, and compute time.
+fresh `rig emulate` (udp_multicast), at 1 kHz and 2 kHz (and 2 kHz with a shorter sensor
+wait). Both processes run as plain commands would: real time by default (loop.realtime:
+SCHED_FIFO, the emulator on the first CPU and the loop on the last, locked memory, gc frozen);
+the bare loop claims the same options. Prints lateness median / p99 / p99.9 of both, their
+ratios, compute time, and at 1 kHz where each microsecond of a cycle's compute goes (one more
+run with every stage timed: the loop's own code is not changed for it).
 
     .venv/bin/python -m bench.loop [--seconds 12] [--pairs 6] [--no-rt]
 """
@@ -16,6 +19,8 @@ import json
 import os
 import subprocess
 import sys
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,27 +49,33 @@ def bare_loop(period_s: float, seconds: float, spin_s: float) -> tuple[list[floa
     return lateness, skipped
 
 
-def full_loop(period_s: float, seconds: float, wait_fraction: float, rt: bool) -> dict:
+def timing_sets(period_s: float, wait_fraction: float, rt: bool) -> list[str]:
+    """What both processes get: the rate, the sensor wait, real time on (the default) or off."""
+    sets = [f"loop.period_s={period_s}", f"loop.sensor_wait_s={wait_fraction * period_s}"]
+    return sets + ([] if rt else ["loop.realtime.enabled=false"])
+
+
+def full_loop(period_s: float, seconds: float, wait_fraction: float, rt: bool, stages: dict | None = None) -> dict:
     from rig.config import load_config
     from rig.run import run
 
     # The paper's cosine (starts where the piston rests, at -0.5 m), then hold its end. The staleness
-    # limit is the system tests' 25 ms: a VM stall of ~10 ms must not end the measurement.
-    timing = [f"loop.period_s={period_s}", f"loop.sensor_wait_s={wait_fraction * period_s}"]  # both processes
+    # limit is configs/emulator-udp.yaml's 25 ms: a VM stall of ~10 ms must not end the measurement.
+    timing = timing_sets(period_s, wait_fraction, rt)
     sets = timing + [f"trajectory.hold_s={max(0.0, seconds - 2.0)}", "logging.enabled=true",
                      f"safety.stale_cycles={round(0.025 / period_s)}"]
-    if rt:
-        sets += ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true",
-                 "loop.realtime.gc=frozen"]
     config = load_config(CONFIG, sets + ["logging.directory=" + os.environ.get("BENCH_LOG_DIR", "/tmp")])
     # A fresh emulator per run: the piston rests at -0.5 m where the paper's cosine starts.
-    prefix = ["chrt", "-f", "40", "taskset", "-c", "0"] if rt else []
-    emulator = subprocess.Popen([*prefix, sys.executable, "-m", "rig.cli", "emulate", str(CONFIG),
+    emulator = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", str(CONFIG),
                                  *(arg for item in timing for arg in ("--set", item))], cwd=ROOT,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     emulator.stdout.readline()
     try:
-        outcome = run(config, progress=False)
+        if stages is None:
+            outcome = run(config, progress=False)
+        else:
+            with timed_stages(stages):
+                outcome = run(config, progress=False)
     finally:
         emulator.terminate()
         emulator.wait(10)
@@ -80,20 +91,72 @@ def full_loop(period_s: float, seconds: float, wait_fraction: float, rt: bool) -
 VARIANTS = ((1000, 0.7), (2000, 0.7), (2000, 0.5))
 
 
-def inner(seconds: float, pairs: int, rt: bool) -> None:
-    from rig.clock import apply_realtime
+@contextmanager
+def timed_stages(stages: dict[str, list[float]]):
+    """Wrap every stage of the loop that rig.run builds in a timer (perf_counter pairs, ~0.1 us each)."""
+    from rig import build
 
-    results = {"variants": [], "notes": []}
+    original = build.rig_loop
+    perf = time.perf_counter
+
+    def timer(name: str, fn):
+        samples = stages.setdefault(name, [])
+
+        def timed(*args, **kwargs):
+            started = perf()
+            out = fn(*args, **kwargs)
+            samples.append(perf() - started)
+            return out
+        return timed
+
+    def rig_loop(*args, **kwargs):
+        loop = original(*args, **kwargs)
+        io = loop.io
+        io.trigger = timer("trigger: heartbeat + SYNC send", io.trigger)
+        io.send = timer("send: valve setpoint", io.send)
+        io.fault = timer("io.fault: EMCY, heartbeats, status", io.fault)
+        loop.estimation.estimate = timer("estimate: observer", loop.estimation.estimate)
+        loop.controller.update = timer("controller.update", loop.controller.update)
+        loop.safety.check = timer("safety.check", loop.safety.check)
+        loop.safety.clamp = timer("safety.clamp", loop.safety.clamp)
+        for sink in loop.sinks:
+            sink.write_cycle = timer(f"sink {type(sink).__name__}.write_cycle", sink.write_cycle)
+        trajectory = loop.trajectory
+        trajectory.sample = timer("trajectory.sample", trajectory.sample)
+        return loop
+
+    build.rig_loop = rig_loop
+    try:
+        yield
+    finally:
+        build.rig_loop = original
+
+
+def inner(seconds: float, pairs: int, rt: bool) -> None:
+    from rig.clock import apply_realtime, realtime_request, release_realtime
+    from rig.config import load_config
+
+    results = {"variants": [], "notes": [], "granted": ""}
     for hz, wait_fraction in VARIANTS:
         period = 1.0 / hz
-        if rt:
-            results["notes"] += apply_realtime(True, 50, 1, True, "frozen").notes
         bare, full = [], []
         for _ in range(pairs):   # alternate, so both see the same machine noise
-            lateness, skipped = bare_loop(period, seconds / pairs, 2.0e-4 if hz == 1000 else 1.5e-4)
+            options = load_config(CONFIG, timing_sets(period, wait_fraction, rt)).loop.realtime
+            granted = apply_realtime(realtime_request(options, "loop"))   # what `rig run` claims
+            results["notes"] += granted.notes
+            results["granted"] = granted.granted()
+            try:
+                lateness, skipped = bare_loop(period, seconds / pairs, options.spin_s)
+            finally:
+                release_realtime(granted)
             bare.append({"lateness": lateness, "skipped": skipped})
             full.append(full_loop(period, seconds / pairs, wait_fraction, rt))
-        results["variants"].append({"hz": hz, "wait": wait_fraction, "bare": bare, "full": full})
+        variant = {"hz": hz, "wait": wait_fraction, "bare": bare, "full": full}
+        if hz == 1000:
+            stages: dict[str, list[float]] = {}
+            variant["profiled"] = full_loop(period, seconds / pairs, wait_fraction, rt, stages)
+            variant["stages"] = stages
+        results["variants"].append(variant)
     print(json.dumps(results))
 
 
@@ -132,8 +195,34 @@ def table(results: dict) -> None:
         trips = [f["trip"] for f in full_runs if f["trip"]]
         print(f"{'':13s} frames answered too late: {100 * missing / max(1, received + missing):.2f} %   "
               f"trips: {trips or 'none'}")
+        if "stages" in v:
+            stage_table(v["profiled"], v["stages"])
+    print(f"real time granted to the loop (bare and full alike): {results['granted']}")
     if results["notes"]:
         print("real-time options refused:", "; ".join(sorted(set(results["notes"]))))
+
+
+def stage_table(profiled: dict, stages: dict[str, list[float]]) -> None:
+    """Where each microsecond of a cycle goes: each stage's own time over the tracking cycles."""
+    cycles = len(profiled["compute"])
+    compute = np.array(profiled["compute"])
+    print(f"{'':13s} where a cycle's compute goes, 1 kHz, one more run with every stage timed ({cycles} cycles, us):")
+    print(f"{'':15s}{'stage':44s} {'p50':>7s} {'p99':>7s} {'mean':>7s}")
+    inside, after = 0.0, []
+    for name, samples in sorted(stages.items(), key=lambda kv: -float(np.mean(kv[1][-cycles:]))):
+        tracking = np.array(samples[-cycles:])       # the last calls: one per tracking cycle (arming came first)
+        if name.startswith("sink"):
+            after.append((name, tracking))
+            continue
+        inside += float(np.mean(tracking))
+        print(f"{'':15s}{name:44s} {_pct(tracking, 50):7.1f} {_pct(tracking, 99):7.1f} {np.mean(tracking) * 1e6:7.1f}")
+    rest = float(np.mean(compute)) - inside
+    print(f"{'':15s}{'the rest (record, bookkeeping, the timers)':44s} {'':7s} {'':7s} {rest * 1e6:7.1f}")
+    print(f"{'':15s}{'= compute (the cycle minus its sensor wait)':44s} {_pct(compute, 50):7.1f} "
+          f"{_pct(compute, 99):7.1f} {float(np.mean(compute)) * 1e6:7.1f}")
+    for name, tracking in after:
+        print(f"{'':15s}{name + ' (after compute)':44s} {_pct(tracking, 50):7.1f} {_pct(tracking, 99):7.1f} "
+              f"{np.mean(tracking) * 1e6:7.1f}")
 
 
 def main() -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import selectors
 import subprocess
 import sys
@@ -26,7 +25,7 @@ def rig_argv(*args: str) -> list[str]:
 
 def start_emulator(ns: NetNs, config: Path = UDP_CONFIG, *args: str, ready_timeout_s: float = 30.0,
                    prefix: Sequence[str] = ()) -> subprocess.Popen:
-    """The emulator, once it has said it is ready (its first line of output); prefix: e.g. chrt/taskset."""
+    """The emulator, once it has said it is ready (its first line of output); prefix: a wrapper command."""
     proc = ns.popen([*prefix, *rig_argv("emulate", str(config), *args)], stdout=subprocess.PIPE,
                     stderr=subprocess.PIPE, text=True, cwd=ROOT)
     line = _read_line(proc, ready_timeout_s)
@@ -81,15 +80,6 @@ def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
     if not selector.select(timeout_s):
         return ""
     return proc.stdout.readline()
-
-
-def realtime_prefix(cpu: int) -> list[str]:
-    """SCHED_FIFO and one CPU for a peer process, where chrt and taskset exist (else nothing)."""
-    import shutil
-
-    if os.geteuid() != 0 or not (shutil.which("chrt") and shutil.which("taskset")):
-        return []
-    return ["chrt", "-f", "40", "taskset", "-c", str(cpu)]
 
 
 def overrides(items: Sequence[str]) -> list[str]:

@@ -22,7 +22,6 @@ from tests.system.netns import NetNs
 from tests.system.rig_processes import (
     UDP_CONFIG,
     overrides,
-    realtime_prefix,
     run_rig,
     start_emulator,
     start_rig,
@@ -57,21 +56,18 @@ def max_difference(run: tuple[np.ndarray, np.ndarray], sim: tuple[np.ndarray, np
     return float(np.max(np.abs(x - np.interp(t, *sim))))
 
 
-# Real time on a 2-core VM: the rig and the emulator each get a CPU and SCHED_FIFO where granted,
-# as a commissioning engineer would run them (the loop reports what it was refused). The VM still
-# stalls a vCPU for up to ~10 ms now and then, which can silence the emulator for 10 cycles: the
-# staleness limit here is 25 ms instead of the default 10.
-RIG_REALTIME = ["loop.realtime.sched_fifo=true", "loop.realtime.cpu=1", "loop.realtime.lock_memory=true",
-                "safety.stale_cycles=25"]
+# Plain commands: both processes ask for real time by default (SCHED_FIFO, the emulator on the
+# first CPU and the loop on the last, locked memory), and configs/emulator-udp.yaml allows 25 ms
+# of sensor silence (the VM stalls a vCPU for up to ~10 ms now and then).
 
 
 def track(netns: NetNs, tmp_path: Path, sets: list[str], lockstep: bool) -> tuple[dict, float]:
     flag = ["--lockstep"] if lockstep else []
-    emulator = start_emulator(netns, UDP_CONFIG, *flag, *overrides(sets), prefix=realtime_prefix(cpu=0))
+    emulator = start_emulator(netns, UDP_CONFIG, *flag, *overrides(sets))
     try:
         tmp_path.mkdir(parents=True, exist_ok=True)
         log = tmp_path / "run.mcap"
-        rig_sets = sets + [f"loop.lockstep={str(lockstep).lower()}"] + ([] if lockstep else RIG_REALTIME)
+        rig_sets = sets + [f"loop.lockstep={str(lockstep).lower()}"]
         result = run_rig(netns, log, *overrides(rig_sets), "--quiet")
     finally:
         stop(emulator)
@@ -130,9 +126,9 @@ def last_valve_command(log: Path) -> tuple[int, float]:
 
 
 def test_emulator_killed_mid_run_trips_on_staleness_and_ends_safe(netns: NetNs, tmp_path: Path) -> None:
-    emulator = start_emulator(netns, prefix=realtime_prefix(cpu=0))
+    emulator = start_emulator(netns, )
     log = tmp_path / "killed.mcap"
-    rig = start_rig(netns, log, "--duration", "20", *overrides(RIG_REALTIME))
+    rig = start_rig(netns, log, "--duration", "20")
     try:
         wait_for_log_growth(log)
         time.sleep(1.5)
@@ -161,9 +157,9 @@ def test_trajectory_beyond_soft_limits_is_refused(netns: NetNs, tmp_path: Path) 
 
 
 def test_stuck_encoder_trips_the_following_error(netns: NetNs, tmp_path: Path) -> None:
-    emulator = start_emulator(netns, UDP_CONFIG, "--fault", "stuck_encoder_after_s=0.5", prefix=realtime_prefix(cpu=0))
+    emulator = start_emulator(netns, UDP_CONFIG, "--fault", "stuck_encoder_after_s=0.5", )
     try:
-        result = run_rig(netns, tmp_path / "stuck.mcap", *overrides(RIG_REALTIME))
+        result = run_rig(netns, tmp_path / "stuck.mcap")
     finally:
         stop(emulator)
     assert result.returncode == 1
@@ -172,9 +168,9 @@ def test_stuck_encoder_trips_the_following_error(netns: NetNs, tmp_path: Path) -
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signals_stop_safe_and_close_the_log(netns: NetNs, tmp_path: Path, sig: signal.Signals) -> None:
-    emulator = start_emulator(netns, prefix=realtime_prefix(cpu=0))
+    emulator = start_emulator(netns, )
     log = tmp_path / f"{sig.name}.mcap"
-    rig = start_rig(netns, log, "--duration", "20", *overrides(RIG_REALTIME))
+    rig = start_rig(netns, log, "--duration", "20")
     try:
         wait_for_log_growth(log)
         time.sleep(1.5)

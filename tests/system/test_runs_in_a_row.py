@@ -1,0 +1,60 @@
+"""Plain `rig run`s, one after the other, against one `rig emulate` left running (udp_multicast, netns).
+
+Each run starts where the last one left the piston: the first (fresh emulator, piston at the
+trajectory's start) tracks at once; every later one first approaches from where the last ended,
+after resetting the valve's fault latched when the last rig's heartbeat stopped.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from logs.reader import read_run
+from logs.record import LoopState
+from tests.system.netns import NetNs
+from tests.system.rig_processes import run_rig, start_emulator, stop
+
+pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow]
+
+RUNS = 10
+TRAJECTORY_START_M = -0.5        # the paper's cosine in configs/emulator-udp.yaml
+
+
+def last_tracked_position(log: Path) -> float:
+    cycles = read_run(log).cycles
+    tracking = cycles["state"] == int(LoopState.RUN)
+    return float(cycles["position_m"][tracking][-1])
+
+
+def test_ten_runs_in_a_row_each_approach_from_where_the_last_ended(netns: NetNs, tmp_path: Path) -> None:
+    emulator = start_emulator(netns)
+    try:
+        ended_at = None
+        for i in range(RUNS):
+            log = tmp_path / f"run{i + 1}.mcap"
+            result = run_rig(netns, log, "--quiet")
+            assert result.returncode == 0, f"run {i + 1} of {RUNS}: {result.stderr.strip().splitlines()[-1:]}"
+            summary, run = result.summary, read_run(log)
+            assert run.complete and summary["trips"] == []
+            resets = [e.message for e in run.events if e.kind == "arm.fault_reset"]
+            assert len(resets) == 1
+            approach = summary["approach"]
+            if ended_at is None:
+                assert approach is None                       # a fresh emulator rests at the start
+                assert "latched" not in resets[0]
+            else:
+                assert approach is not None, f"run {i + 1} did not approach from {ended_at:+.4f} m"
+                assert approach["from_m"] == pytest.approx(ended_at, abs=5e-3)
+                assert approach["to_m"] == pytest.approx(TRAJECTORY_START_M)
+                # The last rig's heartbeat stopped: its valve latched a fault, this run cleared it.
+                assert "valve A had latched a fault" in resets[0]
+                states = run.cycles["state"]
+                first_run = int(np.argmax(states == int(LoopState.RUN)))
+                assert (states[:first_run] == int(LoopState.APPROACH)).all()
+            assert summary["max_abs_error_m"] < 5e-3               # tracking as good as from rest
+            ended_at = last_tracked_position(log)
+    finally:
+        stop(emulator)
