@@ -1,18 +1,27 @@
-"""`rig simulate` speed and accuracy for each paper case (READING.md's table).
+"""`rig simulate` speed and accuracy: the whole process, then each paper case in-process.
 
-For every case: wall time of the loop (median of N runs after a warm-up), the
-real-time factor, the max tracking error, and — for the cases without the
-friction compensation — the max position difference against the same loop with
-the plant replaced by a tight scipy LSODA reference (rtol 1e-10, hybrid modes by
-events), so speed is never bought with accuracy.
+1. The whole process, as a user types it: `rig simulate configs/paper.yaml` (2 s simulated,
+   writing its MCAP log), N times: wall time (median, min), CPU time, real-time factor; with the
+   default plant kernel (auto: plain Python for a short run) and with numba forced (what every
+   run paid before: loading numba's cached integrator).
+2. Each paper case (READING.md's table) in-process, warm: wall time of the loop (median of N
+   runs after a warm-up) with the numba and the plain-Python plant, the real-time factor, the
+   max tracking error, and (cases without the friction compensation) the max position
+   difference against the same loop with a tight scipy LSODA plant (rtol 1e-10, hybrid modes
+   by events), so speed is never bought with accuracy.
 
-    .venv/bin/python -m bench.simulate [--runs 7]
+    .venv/bin/python -m bench.simulate [--runs 7] [--process-runs 7]
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
+import subprocess
+import sys
+import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,26 +68,70 @@ def reference_positions(overrides: list[str]) -> np.ndarray:
     return np.array([r.true_position_m for r in loop.run().records])
 
 
+def whole_process(runs: int, extra: list[str]) -> tuple[list[float], list[float]]:
+    """Wall and CPU (user + system) seconds of `rig simulate configs/paper.yaml` as a fresh process."""
+    walls, cpus = [], []
+    with tempfile.TemporaryDirectory() as logs:
+        argv = [sys.executable, "-m", "rig.cli", "simulate", str(ROOT / "configs" / "paper.yaml"),
+                "--set", f"logging.directory={logs}", *extra]
+        for _ in range(runs):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            started = time.perf_counter()
+            done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120)
+            walls.append(time.perf_counter() - started)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+            if done.returncode != 0:
+                raise SystemExit(f"rig simulate failed: {done.stderr.strip()}")
+    return walls, cpus
+
+
+def process_table(runs: int) -> None:
+    print(f"whole process: `rig simulate configs/paper.yaml` (2 s simulated, log written), {runs} runs each\n")
+    header = f"{'plant kernel':34s} {'wall p50 s':>10s} {'wall min s':>10s} {'cpu p50 s':>9s} {'x real time':>11s}"
+    print(header)
+    print("-" * len(header))
+    for name, extra in (("auto (plain Python: a short run)", []),
+                        ("numba (load the cached integrator)", ["--set", "simulate.plant_kernel=numba"])):
+        whole_process(1, extra)              # page cache and numba's cache warm, as for a user's second run
+        walls, cpus = whole_process(runs, extra)
+        wall = statistics.median(walls)
+        print(f"{name:34s} {wall:10.3f} {min(walls):10.3f} {statistics.median(cpus):9.3f} {2.0 / wall:11.1f}")
+    print()
+
+
+def timed_runs(config, runs: int) -> tuple[list[float], object]:
+    walls, outcome = [], None
+    for _ in range(runs):
+        outcome = simulate(config)
+        walls.append(outcome.summary["wall_s"])
+    return walls, outcome
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=7)
+    parser.add_argument("--process-runs", type=int, default=7)
     parser.add_argument("--substep", type=float, default=None, help="override simulate.substep_s")
     args = parser.parse_args()
+    if args.process_runs:
+        process_table(args.process_runs)
     extra = [f"simulate.substep_s={args.substep}"] if args.substep else []
-    print(f"rig simulate, 1 kHz control, 2 s simulated, median of {args.runs} runs after a warm-up\n")
-    header = (f"{'case':24s} {'wall ms':>8s} {'p90 ms':>7s} {'x real time':>11s} {'max err mm':>10s} "
-              f"{'rms mm':>7s} {'vs LSODA um':>11s}")
+    print(f"in-process, warm: rig simulate, 1 kHz control, 2 s simulated, median of {args.runs} runs after a warm-up\n")
+    header = (f"{'case':24s} {'numba ms':>8s} {'p90 ms':>7s} {'x real time':>11s} {'python ms':>9s} "
+              f"{'max err mm':>10s} {'rms mm':>7s} {'vs LSODA um':>11s}")
     print(header)
     print("-" * len(header))
     for name, overrides, compare in CASES:
-        config = load_config(ROOT / "configs" / "paper.yaml", overrides + extra)
+        config = load_config(ROOT / "configs" / "paper.yaml", overrides + extra + ["simulate.plant_kernel=numba"])
         simulate(config)  # warm-up (numba cache load, imports)
-        walls, summary, positions = [], None, None
-        for _ in range(args.runs):
-            outcome = simulate(config)
-            walls.append(outcome.summary["wall_s"])
-            summary = outcome.summary
-            positions = np.array([r.true_position_m for r in outcome.result.records])
+        walls, outcome = timed_runs(config, args.runs)
+        summary = outcome.summary
+        positions = np.array([r.true_position_m for r in outcome.result.records])
+        python = load_config(ROOT / "configs" / "paper.yaml", overrides + extra + ["simulate.plant_kernel=python"])
+        python_walls, python_outcome = timed_runs(python, max(1, args.runs // 2))
+        python_positions = np.array([r.true_position_m for r in python_outcome.result.records])
+        assert np.max(np.abs(python_positions - positions)) < 1e-9, "the two kernels must agree"
         wall = statistics.median(walls)
         p90 = float(np.percentile(walls, 90))
         diff = "n/a"
@@ -87,6 +140,7 @@ def main() -> None:
             n = min(len(reference), len(positions))
             diff = f"{np.max(np.abs(reference[:n] - positions[:n])) * 1e6:.3f}"
         print(f"{name:24s} {wall * 1e3:8.1f} {p90 * 1e3:7.1f} {summary['simulated_s'] / wall:11.0f} "
+              f"{statistics.median(python_walls) * 1e3:9.1f} "
               f"{summary['max_abs_error_m'] * 1e3:10.2f} {summary['rms_error_m'] * 1e3:7.2f} {diff:>11s}")
 
 

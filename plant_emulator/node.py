@@ -388,7 +388,9 @@ class EmulatorNode:
         if valve.enabled:
             self.time.start(now)   # the supply opens with the amplifier: the plant rests until then
         self._setpoints_pending += 1
-        if self._setpoints_pending == len(self.valves) and not self._advanced_for_next:
+        # Only once the model runs: a fault reset before arming is a set-point frame too, and must not
+        # take the lockstep model's first (priming) step before the enabling one has arrived.
+        if self._setpoints_pending >= len(self.valves) and not self._advanced_for_next and self.time.running:
             self._prepare_next_answer()
 
     def _on_nmt(self, msg: can.Message) -> None:
