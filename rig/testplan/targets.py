@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import selectors
+import socket
 import subprocess
 import sys
 import time
@@ -71,8 +72,8 @@ def case_config(case: Case, target: str) -> RigConfig:
 def run_case(case: Case, options: RunOptions) -> CaseResult:
     """One case on options.target; never raises (a failure to run is the result's error)."""
     result = CaseResult(name=case.name, scenario=case.scenario, index=case.index, target=options.target,
-                        matrix_values=case.matrix_values)
-    started = time.perf_counter()
+                        matrix_values=case.matrix_values, ran_in=f"{socket.gethostname()}:{os.getpid()}")
+    started, cpu_started = time.perf_counter(), time.process_time()
     try:
         if options.target not in case.targets:
             result.skipped = f"scenario runs on {', '.join(case.targets)} only"
@@ -93,6 +94,7 @@ def run_case(case: Case, options: RunOptions) -> CaseResult:
     except Exception as exc:  # noqa: BLE001 - one broken case must not take the whole plan down
         result.error = f"internal error: {exc!r}\n{traceback.format_exc(limit=8)}"
     result.wall_s = time.perf_counter() - started
+    result.cpu_s = time.process_time() - cpu_started
     return result
 
 

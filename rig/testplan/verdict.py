@@ -47,9 +47,11 @@ class CaseResult:
     error: str | None = None
     skipped: str | None = None
     wall_s: float = 0.0
+    cpu_s: float = 0.0                        # this process's CPU time for the case (wall_s / cpu_s: how loaded)
     trace: dict[str, list[float]] = field(default_factory=dict)   # downsampled series for the report
     output: str = ""                          # the processes' stderr tails, for the JUnit and the report
     matrix_values: tuple[tuple[str, Any], ...] = ()
+    ran_in: str = ""                          # host:pid of the process that ran the case (a Dask worker or us)
     checks: list[Check] = field(default_factory=list)
     verdict: Verdict = Verdict.PASS
 
