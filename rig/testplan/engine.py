@@ -10,9 +10,8 @@ on any worker as in the serial run.
 
 from __future__ import annotations
 
+import copy
 import logging
-import sys
-import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -84,13 +83,17 @@ def dask_client(parallelism: Parallelism) -> Iterator[Any]:
         with Client(parallelism.scheduler, timeout="20s") as client:
             yield client
         return
-    cluster = LocalCluster(n_workers=parallelism.workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
-    try:
-        with Client(cluster) as client:
-            yield client
-    finally:
-        cluster.close()
+    import dask
+
+    # The workers' statistical profiler samples every 10 ms: CPU our cases need on a shared machine.
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=parallelism.workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+        try:
+            with Client(cluster) as client:
+                yield client
+        finally:
+            cluster.close()
 
 
 def _run_on_dask(client: Any, cases: Sequence[Case], options: RunOptions,
@@ -134,9 +137,7 @@ def _progress_printer(out: TextIO | None, total: int) -> Callable[[CaseResult, C
 
 
 def _copy(result: CaseResult) -> CaseResult:
-    import copy
-
-    return copy.copy(result)
+    return copy.copy(result)   # the progress line's verdict must not set the final one
 
 
 def _figures_line(result: CaseResult) -> str:
@@ -185,13 +186,3 @@ def count(results: Sequence[CaseResult]) -> dict[str, int]:
 
 def _clip(text: str, width: int) -> str:
     return text if len(text) <= width else text[: width - 3] + "..."
-
-
-def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    started = time.perf_counter()
-    value = fn()
-    return value, time.perf_counter() - started
-
-
-def default_progress() -> TextIO:
-    return sys.stderr
