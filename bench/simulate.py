@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import statistics
 import subprocess
@@ -71,13 +72,16 @@ def reference_positions(overrides: list[str]) -> np.ndarray:
 def whole_process(runs: int, extra: list[str]) -> tuple[list[float], list[float]]:
     """Wall and CPU (user + system) seconds of `rig simulate configs/paper.yaml` as a fresh process."""
     walls, cpus = [], []
+    # As a user runs it: Python may cache the bytecode it compiles (a shell with
+    # PYTHONDONTWRITEBYTECODE set would pay compiling every module of ours on every run).
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     with tempfile.TemporaryDirectory() as logs:
         argv = [sys.executable, "-m", "rig.cli", "simulate", str(ROOT / "configs" / "paper.yaml"),
                 "--set", f"logging.directory={logs}", *extra]
         for _ in range(runs):
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             started = time.perf_counter()
-            done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120)
+            done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
             walls.append(time.perf_counter() - started)
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)

@@ -86,6 +86,8 @@ class RealtimeRequest:
         if self.lock_memory:
             asked.append("locked memory")
         asked.append(f"gc {self.gc_mode}")
+        if self.cpu is None and self.cpu_rule:
+            asked.append(f"no scheduling ({self.cpu_rule})")
         return ", ".join(asked)
 
 
@@ -101,10 +103,17 @@ def auto_cpu(role: Role, allowed: set[int]) -> int | None:
     return max(allowed) if role == "loop" else min(allowed)
 
 
-def realtime_request(settings: RealtimeSettings, role: Role, allowed: set[int] | None = None) -> RealtimeRequest:
-    """What `rig run` (role loop) or `rig emulate` (role emulator) asks for under loop.realtime."""
+def realtime_request(settings: RealtimeSettings, role: Role, allowed: set[int] | None = None,
+                     lockstep: bool = False) -> RealtimeRequest:
+    """What `rig run` (role loop) or `rig emulate` (role emulator) asks for under loop.realtime.
+
+    Lockstep asks for no scheduling at all: it runs as fast as both sides compute, never sleeps
+    a period, and at SCHED_FIFO would hold its CPU (and starve every real-time process there).
+    """
     if not settings.enabled:
         return RealtimeRequest(gc_mode="enabled")
+    if lockstep:
+        return RealtimeRequest(cpu_rule="lockstep: timing does not matter", gc_mode=settings.gc)
     allowed = set(os.sched_getaffinity(0)) if allowed is None else allowed
     priority = settings.priority if role == "loop" else settings.emulator_priority
     choice = settings.cpu if role == "loop" else settings.emulator_cpu

@@ -89,7 +89,7 @@ def emulate(config: cfg.RigConfig, duration_s: float | None = None, out: TextIO 
     try:
         node = build_node(config, port, plant)
         # Real time by default: an emulator at normal priority answers after the rig's sensor wait.
-        granted = claim_realtime(config.loop.realtime, "emulator")
+        granted = claim_realtime(config.loop.realtime, "emulator", lockstep=config.loop.lockstep)
         for note in granted.notes:
             print(f"warning: {note}", file=sys.stderr, flush=True)
         stop = StopRequest()

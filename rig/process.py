@@ -40,9 +40,10 @@ def stop_on_signals(request_stop: Callable[[str], None], restore: bool = True) -
             signal.signal(sig, old if restore else signal.SIG_IGN)
 
 
-def claim_realtime(options: cfg.Realtime, role: Role) -> RealtimeReport:
-    """Ask for what loop.realtime gives this process's role; release with rig.clock.release_realtime."""
-    return apply_realtime(realtime_request(options, role))
+def claim_realtime(options: cfg.Realtime, role: Role, lockstep: bool = False) -> RealtimeReport:
+    """Ask for what loop.realtime gives this process's role (nothing but the gc in lockstep);
+    release with rig.clock.release_realtime."""
+    return apply_realtime(realtime_request(options, role, lockstep=lockstep))
 
 
 def warm_up_plant(params: PlantParams, initial: PlantState, substep_s: float, period_s: float) -> None:

@@ -53,7 +53,7 @@ def run(
         logs.append(LiveView(application_id="rig-run"))
     reporter = _Progress(logs, enabled=progress, period_s=config.loop.period_s)
     loop = build.rig_loop(config, io, clock, sinks=[*logs, reporter], stop=stop, duration_s=duration_s)
-    granted = claim_realtime(rt, "loop")
+    granted = claim_realtime(rt, "loop", lockstep=config.loop.lockstep)
     for note in granted.notes:
         reporter.warn(note)
     with stop_on_signals(lambda name: stop.request(f"e-stop: {name}"), restore_signals):

@@ -40,6 +40,13 @@ def test_opting_out_whole_or_per_option():
     assert realtime_request(realtime("cpu=0", "emulator_cpu=1"), "emulator", {0, 1}).cpu == 1
 
 
+def test_lockstep_asks_for_no_scheduling():
+    """Lockstep never sleeps a period: at SCHED_FIFO it would hold its CPU from every real-time process."""
+    request = realtime_request(realtime(), "emulator", allowed={0, 1}, lockstep=True)
+    assert (request.priority, request.cpu, request.lock_memory, request.gc_mode) == (None, None, False, "frozen")
+    assert "lockstep" in request.describe()
+
+
 def test_bad_real_time_values_are_config_errors():
     from rig.config import ConfigError
 
