@@ -104,7 +104,22 @@ def test_real_time_run_tracks_like_the_simulation(netns: NetNs, tmp_path: Path, 
     pytest.fail(f"beyond 2 mm in all {REAL_TIME_ATTEMPTS} attempts, each stalled: " + "; ".join(stalled))
 
 
-@pytest.mark.parametrize("sets", [[], FRICTION_COMPENSATED], ids=["eq16", "eq16_fc_fs45_fc20"])
+# Issue #9: the force observer (its modes switch on the encoder counts, so any difference in the
+# sensor stream would show), on the cosine and on a move and hold, and the PVA baseline.
+OBSERVER_FS45_FC20 = ["plant.friction.static_n=45", "plant.friction.coulomb_n=20",
+                      "controller.friction_compensation=observer"]
+MOVE_AND_HOLD = ["trajectory.kind=point_to_point", "trajectory.start_m=-0.5", "trajectory.end_m=-0.2",
+                 "trajectory.duration_s=1", "trajectory.hold_s=1"]
+LOCKSTEP_CASES = [
+    pytest.param([], id="eq16"),
+    pytest.param(FRICTION_COMPENSATED, id="eq16_fc_fs45_fc20"),
+    pytest.param(OBSERVER_FS45_FC20, id="eq16_observer_fs45_fc20"),
+    pytest.param(OBSERVER_FS45_FC20 + MOVE_AND_HOLD, id="eq16_observer_move_and_hold"),
+    pytest.param(["controller.name=pid"] + MOVE_AND_HOLD, id="pid_move_and_hold"),
+]
+
+
+@pytest.mark.parametrize("sets", LOCKSTEP_CASES)
 def test_lockstep_run_matches_the_simulation(netns: NetNs, tmp_path: Path, sets: list[str]) -> None:
     summary, difference = track(netns, tmp_path, sets, lockstep=True)
     assert summary["frames_lost"] == 0
