@@ -152,13 +152,22 @@ class FrictionFit:
     coulomb_n: float
     viscous_nspm: float
     residual_rms_n: float
-    points: list[tuple[float, float]]
+    points: list[tuple[float, float]]      # (mean velocity, mean of F - M a) per run, for the plot
 
 
-def fit_coulomb_viscous(points: list[tuple[float, float]]) -> FrictionFit:
-    """Least squares of F = Fc sign(v) + Kf v over (mean velocity, mean force) points."""
-    if len(points) < 3:
+def fit_coulomb_viscous(runs: list[Stretch], mass_kg: float) -> FrictionFit:
+    """Least squares of mean(F - M a) = Fc sign(v) + Kf v over the constant-velocity runs.
+
+    A "constant" velocity still swings with the pneumatic spring (the piston's mass on the
+    air's stiffness, lightly damped): over a run the mean force is off by M times the mean
+    acceleration, a few newtons, as much as the viscous term at low speed. Taking M a off
+    (a from the rig's estimator, M from the step response) removes that.
+    """
+    if len(runs) < 3:
         raise ValueError("need at least three constant-velocity runs")
+    # One point per run (its means): within a run the swing's F and v are not independent
+    # enough to carry the viscous slope (the estimator's small lag biases it), between runs they are.
+    points = [(float(np.mean(r.v)), float(np.mean(r.force - mass_kg * r.a))) for r in runs]
     v = np.array([p[0] for p in points])
     f = np.array([p[1] for p in points])
     design = np.column_stack([np.sign(v), v])
@@ -167,12 +176,20 @@ def fit_coulomb_viscous(points: list[tuple[float, float]]) -> FrictionFit:
     return FrictionFit(float(fc), float(kf), float(np.sqrt(np.mean(residual**2))), points)
 
 
-def steady_mean(v: np.ndarray, force: np.ndarray, accel: np.ndarray, select: np.ndarray) -> tuple[float, float] | None:
-    """Mean velocity and force over the selected samples (a constant-velocity stretch)."""
-    keep = select & np.isfinite(v) & np.isfinite(force)
+@dataclass(frozen=True)
+class Stretch:
+    """The samples of one constant-velocity run's steady part."""
+
+    v: np.ndarray
+    a: np.ndarray
+    force: np.ndarray
+
+
+def steady_stretch(v: np.ndarray, a: np.ndarray, force: np.ndarray, select: np.ndarray) -> Stretch | None:
+    keep = select & np.isfinite(v) & np.isfinite(a) & np.isfinite(force)
     if keep.sum() < 20:
         return None
-    return float(np.mean(v[keep])), float(np.mean(force[keep]))
+    return Stretch(v[keep], a[keep], force[keep])
 
 
 # --------------------------------------------------------------------------- mass

@@ -174,8 +174,9 @@ class Ramp(Motion):
     def _watch(self, t: float, state: State) -> None:
         x = state.x1
         travelled = (x - self.start_m) * self.direction
-        if travelled < -self.reverse and (self.opening_m * self.direction > self.reverse_opening
-                                          or travelled < -10 * self.reverse):
+        # The wrong way while the trim pushes the right way harder than any null offset could explain
+        # (an unknown offset drifts it the wrong way at first, fast with a big one).
+        if travelled < -self.reverse and self.opening_m * self.direction > self.reverse_opening:
             self.finish(t, "reversed")
             return
         if abs(x - self.start_m) > self.max_travel:

@@ -69,8 +69,10 @@ class Settings:
     breakaway_positions: int = 3
     breakaway_opening: float = 0.03         # fraction of max_spool_m beyond the dead band
     breakaway_travel_m: float = 0.5e-3
-    speeds_mps: tuple[float, ...] = (0.15, 0.3, 0.5)
-    speed_run_span: float = 0.7             # constant-velocity runs over this share of the soft range
+    speeds_mps: tuple[float, ...] = (0.2, 0.45, 0.8)
+    speed_run_span: float = 0.8             # constant-velocity runs over this share of the soft range
+    speed_run_braking_mps2: float = 1.5     # their braking before the end (the constant part is what counts)
+    mass_fit_s: float = 0.3                 # the step response fitted from breakaway on (inertia dominates)
     step_opening: float = 0.12              # fraction of max_spool_m
     step_travel: float = 0.3                # fraction of the usable stroke
     poles: tuple[float, ...] = (10.0, 15.0, 20.0, 25.0, 30.0)
@@ -187,10 +189,10 @@ def _ramp(session: Session, speed_mps: float, duration_s: float, **kwargs) -> Ra
 
 
 def _move_to(session: Session, step: str, target_m: float, speed_mps: float, label: str,
-             limits: tuple[float, float] | None = None) -> MotionRun:
+             limits: tuple[float, float] | None = None, braking_mps2: float = 0.3) -> MotionRun:
     config = session.config
     distance = abs(target_m) + config.plant.stroke_m
-    motion = _ramp(session, speed_mps, distance / speed_mps + 3.0, target_m=target_m)
+    motion = _ramp(session, speed_mps, distance / speed_mps + 3.0, target_m=target_m, accel_mps2=braking_mps2)
     run = session.run_motion(step, label, motion, soft_limits_m=limits)
     _check(run, step)
     if motion.outcome == "reversed":
@@ -482,26 +484,21 @@ def step_friction(session: Session, settings: Settings) -> StepResult:
     # Constant-velocity runs, both ways, over the middle of the stroke.
     margin = 0.5 * (1.0 - settings.speed_run_span) * (hi - lo)
     start, end = lo + margin, hi - margin
-    points: list[tuple[float, float]] = []
+    points: list[identify.Stretch] = []
     _move_to(session, "friction", start, settings.move_speed_mps, "to-start")
     for speed in settings.speeds_mps:
         for target in (end, start):
-            run = _move_to(session, "friction", target, speed, f"v{speed:g}-to-{target:+.2f}")
+            run = _move_to(session, "friction", target, speed, f"v{speed:g}-to-{target:+.2f}",
+                           braking_mps2=settings.speed_run_braking_mps2)
             c = run.columns
             force = net_force(c, area_a, area_b)
             select = _steady_selection(c, speed, target)
-            mean = identify.steady_mean(c["velocity_mps"], force, c["acceleration_mps2"], select)
-            if mean is not None:
-                points.append(mean)
+            stretch = identify.steady_stretch(c["velocity_mps"], c["acceleration_mps2"], force, select)
+            if stretch is not None:
+                points.append(stretch)
     if len(points) < 3:
         raise CommissionError("friction: too few constant-velocity stretches to fit Coulomb and viscous friction")
-    fit = identify.fit_coulomb_viscous(points)
-    v_line = np.linspace(min(p[0] for p in points), max(p[0] for p in points), 50)
-    result.plots.append(Plot("friction vs velocity", "v [m/s]", "F [N]", [
-        ("measured (run means)", np.array([p[0] for p in points]), np.array([p[1] for p in points]), "o"),
-        ("fit Fc sign(v) + Kf v", v_line, fit.coulomb_n * np.sign(v_line) + fit.viscous_nspm * v_line, "-"),
-    ]))
-
+    fit = identify.fit_coulomb_viscous(points, config.plant.mass_kg)
     # Step response: a larger opening from rest, the measured force driving the fitted mass.
     step_start = lo + 0.15 * (hi - lo)
     _move_to(session, "friction", step_start, settings.move_speed_mps, "to-step")
@@ -516,8 +513,21 @@ def step_friction(session: Session, settings: Settings) -> StepResult:
     if window is None:
         raise CommissionError("friction: the step response did not move the piston")
     i0, i1 = window
+    closed = step.moved_at_s if step.moved_at_s is not None else math.inf
+    t_end = min(c["t_s"][i0] + settings.mass_fit_s, closed)
+    i1 = min(i1, int(np.searchsorted(c["t_s"], t_end)) + 1)
     mass = identify.fit_mass(c["t_s"][i0:i1], c["position_m"][i0:i1], force[i0:i1], fit.coulomb_n,
                              fit.viscous_nspm, config.plant.mass_kg)
+    # The runs' drift (M times their mean acceleration) wants the mass, the mass fit the friction:
+    # the mass fit hardly depends on it (inertia dominates its window), so once round is enough.
+    fit = identify.fit_coulomb_viscous(points, mass.mass_kg)
+    mass = identify.fit_mass(c["t_s"][i0:i1], c["position_m"][i0:i1], force[i0:i1], fit.coulomb_n,
+                             fit.viscous_nspm, mass.mass_kg)
+    v_line = np.linspace(min(p[0] for p in fit.points), max(p[0] for p in fit.points), 50)
+    result.plots.append(Plot("friction vs velocity", "v [m/s]", "F - M a [N]", [
+        ("measured (run means)", np.array([p[0] for p in fit.points]), np.array([p[1] for p in fit.points]), "o"),
+        ("fit Fc sign(v) + Kf v", v_line, fit.coulomb_n * np.sign(v_line) + fit.viscous_nspm * v_line, "-"),
+    ]))
     result.plots.append(Plot("step response and fitted model", "t [s]", "x [mm]", [
         ("measured", mass.t_s, mass.measured_m * 1e3, "-"), (f"model, M = {mass.mass_kg:.2f} kg", mass.t_s, mass.model_m * 1e3, "--")]))
     result.tables.append(("fits", ["quantity", "value", "residual"], [
@@ -533,7 +543,7 @@ def step_friction(session: Session, settings: Settings) -> StepResult:
     result.overlay = {"plant": {"mass_kg": _round(mass.mass_kg, 3), "friction": friction}}
     result.measurements = {
         "breakaway": [{"position_m": x, "positive_n": p, "negative_n": m} for x, p, m in breakaways],
-        "constant_velocity": [{"velocity_mps": v, "force_n": f} for v, f in points],
+        "constant_velocity": [{"velocity_mps": v, "force_less_inertia_n": f} for v, f in fit.points],
         "coulomb_viscous_residual_rms_n": fit.residual_rms_n,
         "mass_residual_rms_m": mass.residual_rms_m,
         "motion_threshold_m": threshold,
@@ -548,7 +558,7 @@ def _encoder_noise(config: RigConfig) -> float:
 
 def _steady_selection(c: dict[str, np.ndarray], speed: float, target: float) -> np.ndarray:
     """The ramp's middle: the reference moving at speed, the first 40 % of the ramp left out (transient)."""
-    moving = np.abs(c["theta2_mps"]) > 0.5 * speed
+    moving = np.abs(c["theta2_mps"]) > 0.98 * speed     # not the braking before the target
     index = np.nonzero(moving)[0]
     select = np.zeros_like(moving)
     if index.size < 20:
