@@ -77,10 +77,10 @@ def band_edge(rates: list[tuple[float, float]], sign: float, threshold: float, b
     """The command where chamber A's pressure rate leaves zero, on the side `sign`.
 
     rates: (command, rate) in staircase order (ascending for sign +1, descending for -1).
-    Beyond the edge the rate grows linearly with the opening: a line through the first
-    active levels, extrapolated to zero rate. The threshold makes the first active level
-    late by up to a few steps for a slow exhaust, so the line may reach back `back_levels`
-    quiet levels (no further: a curved rate must not extrapolate into the band).
+    Beyond the edge the rate grows linearly with the opening (sign (c - edge)): a hinge
+    fitted by least squares to the quiet levels before the first active one and the active
+    levels after it. A slow flow (an exhaust) crosses the threshold a few steps late, so the
+    hinge may sit up to `back_levels` levels before the first active one.
     """
     active = [i for i, (_, r) in enumerate(rates) if r * sign > threshold]
     if not active:
@@ -91,18 +91,21 @@ def band_edge(rates: list[tuple[float, float]], sign: float, threshold: float, b
         if all(j in active for j in range(i, min(i + 3, len(rates)))):
             first = i
             break
-    upper = rates[first][0]
-    lower = rates[max(0, first - back_levels)][0]
-    fit = [rates[i] for i in range(first, min(first + 3, len(rates))) if rates[i][1] * sign > threshold]
-    if len(fit) >= 2:
-        commands = np.array([c for c, _ in fit])
-        values = np.array([r for _, r in fit])
-        slope, intercept = np.polyfit(commands, values, 1)
-        if slope * sign > 0:
-            edge = -intercept / slope
-            lo, hi = min(lower, upper), max(lower, upper)
-            return float(min(hi, max(lo, edge)))
-    return 0.5 * (lower + upper)
+    used = rates[max(0, first - back_levels): first + 4]
+    commands = np.array([c for c, _ in used])
+    values = np.array([r for _, r in used]) * sign
+    lo, hi = sorted((rates[max(0, first - back_levels)][0], rates[first][0]))
+    best, best_error = 0.5 * (lo + hi), math.inf
+    for edge in np.linspace(lo, hi, 201):
+        opening = np.maximum(0.0, sign * (commands - edge))
+        norm = float(opening @ opening)
+        if norm <= 0.0:
+            continue
+        slope = float(opening @ values) / norm
+        error = float(np.sum((values - slope * opening) ** 2))
+        if slope > 0.0 and error < best_error:
+            best, best_error = float(edge), error
+    return best
 
 
 def null_and_band(upper_edge: float, lower_edge: float) -> tuple[float, float]:

@@ -66,8 +66,15 @@ class Session:
         self._sensors: SensorModel | None = None
         self.logs: list[Path] = []
         self._stop = StopRequest()
+        self._reversed = False
         if sim and io_factory is None:
             self._plant, self._sensors = _simulated_plant(config)
+            # The emulator's wiring faults, in process too: a reversed valve, an encoder stuck from the start.
+            faults = config.emulator.faults
+            self._reversed = faults.reversed_valve
+            if faults.stuck_encoder_after_s is not None:
+                self._sensors.sample(self._plant.state, self._plant.supply_pa)
+                self._sensors.freeze_encoder()
 
     # ------------------------------------------------------------------ facts
 
@@ -92,9 +99,10 @@ class Session:
         if self._io_factory is not None:
             return self._io_factory(self.config)
         if self._plant is not None:
-            return SimulatedRig(self._plant, self._sensors,
-                                encoder_zero_counts=self.config.calibration.encoder_zero_counts,
-                                encoder_resolution_m=self.resolution_m)
+            rig = SimulatedRig(self._plant, self._sensors,
+                               encoder_zero_counts=self.config.calibration.encoder_zero_counts,
+                               encoder_resolution_m=self.resolution_m)
+            return _ReversedValve(rig) if self._reversed else rig
         return build.can_rig(self.config)
 
     # --------------------------------------------------------------- talking
@@ -193,6 +201,20 @@ class _ControllerRun:
 
     def update(self, t, state, reference):
         return self.controller.update(t, state, reference)
+
+
+class _ReversedValve:
+    """--sim with emulator.faults.reversed_valve: the valve wired the other way round."""
+
+    def __init__(self, io: RigIO) -> None:
+        self._io = io
+        self.valve_count = io.valve_count
+
+    def send(self, spool_m: tuple[float, ...], now_s: float) -> None:
+        self._io.send(tuple(-u for u in spool_m), now_s)
+
+    def __getattr__(self, name: str):
+        return getattr(self._io, name)
 
 
 class _FaultResetOnStart:
