@@ -85,12 +85,11 @@ def band_edge(rates: list[tuple[float, float]], sign: float, threshold: float, b
     active = [i for i, (_, r) in enumerate(rates) if r * sign > threshold]
     if not active:
         return None
-    first = active[0]
-    # The first level of a run of active ones, so that an early blip does not count.
-    for i in active:
-        if all(j in active for j in range(i, min(i + 3, len(rates)))):
-            first = i
-            break
+    # The start of the last run of active levels (the staircase ends on it): an early blip,
+    # or the drain of a chamber at the far end of the staircase, does not count.
+    first = active[-1]
+    while first - 1 in active:
+        first -= 1
     used = rates[max(0, first - back_levels): first + 4]
     commands = np.array([c for c, _ in used])
     values = np.array([r for _, r in used]) * sign

@@ -142,6 +142,7 @@ class Ramp(Motion):
         self._integral = 0.0
         self._history: deque[tuple[float, float]] = deque()
         self._t_last: float | None = None
+        self._against_since: float | None = None
 
     def spool(self, t: float, state: State) -> float:
         x = state.x1
@@ -179,6 +180,13 @@ class Ramp(Motion):
         if travelled < -self.reverse and self.opening_m * self.direction > self.reverse_opening:
             self.finish(t, "reversed")
             return
+        # Or moving against an opening that no null offset explains (a reversed valve running away
+        # the right way: the trim pulls back, the piston goes faster).
+        against = abs(self.opening_m) > self.reverse_opening and self.opening_m * state.x2 < 0.0 and abs(state.x2) > 0.02
+        self._against_since = (self._against_since if self._against_since is not None else t) if against else None
+        if self._against_since is not None and t - self._against_since > 0.1:
+            self.finish(t, "reversed")
+            return
         if abs(x - self.start_m) > self.max_travel:
             self.finish(t, "travel")
             return
@@ -210,6 +218,8 @@ class Staircase(Motion):
     def __init__(self, layout: ValveLayout, levels: list[float], dwell_s: float, settle_s: float,
                  rate_threshold_pas: float, sign: float, stop_after_active: int = 4,
                  rest_command_m: float = 0.0) -> None:
+        if not levels:
+            raise ValueError("a staircase needs at least one level")
         super().__init__(layout, duration_s=dwell_s * len(levels) + 0.05)
         self.levels = levels
         self.dwell = dwell_s
@@ -219,6 +229,7 @@ class Staircase(Motion):
         self.stop_after_active = stop_after_active
         self.rest = rest_command_m
         self.rates: list[tuple[float, float]] = []        # (command, dPa/dt) per finished level
+        self.completed = False                             # ended on stop_after_active active levels
         self._samples: list[tuple[float, float]] = []
         self._index = 0
         self._level_start: float | None = None
@@ -244,8 +255,11 @@ class Staircase(Motion):
         self._samples = []
         self._active = self._active + 1 if rate * self.sign > self.threshold else 0
         self._index += 1
-        if self._active >= self.stop_after_active or self._index >= len(self.levels):
+        if self._active >= self.stop_after_active:
+            self.completed = True
             self.finish(self._level_start or 0.0)
+        elif self._index >= len(self.levels):
+            self.finish(self._level_start or 0.0, "exhausted")
 
     def rest_command(self) -> float:
         return self.rest

@@ -132,24 +132,33 @@ def _calibrated_limits(config: RigConfig) -> tuple[float, float]:
 
 
 def _diagnose_direction(run: MotionRun, commanded_sign: float, config: RigConfig) -> str:
-    """Which sign is wrong when the piston went the other way: the pressures say valve or encoder."""
+    """Which sign is wrong when the piston went the wrong way, from the physics of the run itself.
+
+    Valve: the net pressure force must rise while the valve opens positive (beyond its null):
+    the sum of opening times force rate is positive. Encoder: the pressure force does positive
+    work on a moving piston (friction only takes energy), so the sum of force times measured
+    velocity is positive unless the encoder counts the other way.
+    """
     c = run.columns
-    pa, pb, x = c["pressure_a_pa"], c["pressure_b_pa"], c["position_m"]
-    ok = np.isfinite(pa) & np.isfinite(pb) & np.isfinite(x)
-    pa, pb, x = pa[ok], pb[ok], x[ok]
-    if pa.size < 2:
-        return "no measurements"
     area_a, area_b = _areas(config)
-    force_change = (area_a * pa[-1] - area_b * pb[-1]) - (area_a * pa[0] - area_b * pb[0])
-    moved = x[-1] - x[0]
-    if force_change * commanded_sign < 0:
-        return (f"a {'positive' if commanded_sign > 0 else 'negative'} spool command pushed the piston the "
-                f"{'negative' if commanded_sign > 0 else 'positive'} way (net pressure force {force_change:+.0f} N, "
-                f"pressure A {(pa[-1] - pa[0]) / 1e5:+.2f} bar, B {(pb[-1] - pb[0]) / 1e5:+.2f} bar): the valve is reversed; "
-                f"flip the valve's command sign (or swap its A and B ports)")
-    return (f"the net pressure force pushed {'positive' if force_change > 0 else 'negative'} "
-            f"({force_change:+.0f} N) but the encoder moved {moved * 1e3:+.1f} mm: the encoder counts the other way; "
-            f"flip the encoder's counting direction")
+    force = area_a * c["pressure_a_pa"] - area_b * c["pressure_b_pa"]
+    opening = c["sent_a_m"] + config.plant.valve.null_offset_m
+    v = c["velocity_mps"]
+    ok = np.isfinite(force) & np.isfinite(opening) & np.isfinite(v)
+    force, opening, v = force[ok], opening[ok], v[ok]
+    if force.size < 10:
+        return "too few measurements to say whether the valve or the encoder is reversed"
+    force_rate = np.gradient(force)
+    valve_response = float(np.sum(opening * force_rate))
+    power = float(np.sum(force * v))
+    if valve_response < 0:
+        return ("a positive spool command lowers the net pressure force (chamber A empties, B fills): the valve is "
+                "reversed; flip the valve's command sign (or swap its A and B ports)")
+    if power < 0:
+        return ("the net pressure force pushes against the measured motion: the encoder counts the other way; "
+                "flip the encoder's counting direction")
+    return (f"commanded {'positive' if commanded_sign > 0 else 'negative'}, the piston moved the other way "
+            "with valve and encoder signs consistent: check for an external load or a blocked port")
 
 
 def _move_to_stop(session: Session, step: str, direction: float, settings: Settings,
@@ -333,10 +342,13 @@ def step_valve(session: Session, settings: Settings) -> StepResult:
     up = Staircase(session.layout, up_levels, settings.valve_dwell_s, settings.valve_settle_s, threshold, +1.0)
     run_up = session.run_motion("valve", "null-up", up, soft_limits_m=_wide_limits(config))
     _check(run_up, "valve")
-    upper = identify.band_edge(up.rates, +1.0, threshold)
+    upper = identify.band_edge(up.rates, +1.0, threshold) if up.completed else None
+    if upper is not None and upper <= up_levels[1]:
+        raise CommissionError(f"valve: chamber A fills already at {upper * 1e3:+.3f} mm, the staircase's start: the valve "
+                              "is reversed, or its null offset lies beyond commissioning.settings.valve_range")
     if upper is None:
-        reversed_rates = [r for _, r in up.rates[-5:] if r < -threshold]
-        if reversed_rates:
+        # Chamber A filling on the staircase's negative commands and emptying on its positive ones.
+        if any(r < -threshold for _, r in up.rates[-5:]) or any(r > threshold for _, r in up.rates[:10]):
             raise CommissionError("valve: positive spool commands empty chamber A at the negative end stop: the valve is "
                                   "reversed; flip the valve's command sign (or swap its A and B ports)")
         raise CommissionError(f"valve: chamber A's pressure did not rise for commands up to {reach * 1e3:+.3f} mm: "
@@ -350,7 +362,7 @@ def step_valve(session: Session, settings: Settings) -> StepResult:
     down = Staircase(session.layout, down_levels, settings.valve_dwell_s, settings.valve_settle_s, threshold, -1.0)
     run_down = session.run_motion("valve", "null-down", down, soft_limits_m=_wide_limits(config))
     _check(run_down, "valve")
-    lower = identify.band_edge(down.rates, -1.0, threshold)
+    lower = identify.band_edge(down.rates, -1.0, threshold) if down.completed else None
     if lower is None:
         raise CommissionError(f"valve: chamber A did not exhaust for commands down to {-reach * 1e3:+.3f} mm")
     null_offset, band = identify.null_and_band(upper, lower)
