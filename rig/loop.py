@@ -191,7 +191,8 @@ class RigLoop:
         """The approach from the measured position to the trajectory's start (if needed), then tracking."""
         settings, period = self.settings, self.settings.period_s
         start_m = self.trajectory.sample(0.0).theta1
-        move = approach(measured_m, start_m, settings.approach, settings.viscous_per_mass)
+        # A reference that does not know its start (nan: a commissioning motion) starts where the piston is.
+        move = None if math.isnan(start_m) else approach(measured_m, start_m, settings.approach, settings.viscous_per_mass)
         self.controller.reset()
         self.safety.reset()
         if move is not None and not settings.approach_enabled:

@@ -63,13 +63,18 @@ def write(path: Path, data: dict[str, Any]) -> None:
 
 
 def _plain(value: Any) -> Any:
-    """numpy scalars and tuples to plain YAML types."""
+    """numpy scalars and tuples to plain YAML types; what was not measured (None, nan) is left out,
+    as the config takes no nulls for numbers and no non-finite numbers anywhere."""
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): _plain(v) for k, v in value.items() if _measured(v)}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [_plain(v) for v in value if _measured(v)]
+    if hasattr(value, "item"):
+        return value.item()
+    return value
+
+
+def _measured(value: Any) -> bool:
     if hasattr(value, "item"):
         value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None     # the config refuses non-finite numbers; None reads as "not measured"
-    return value
+    return value is not None and not (isinstance(value, float) and not math.isfinite(value))

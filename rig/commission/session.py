@@ -25,7 +25,7 @@ from plant_emulator.sensors import SensorModel
 from rig import build
 from rig.clock import SimulatedClock, WallClock
 from rig.config import ConfigError, RigConfig
-from rig.loop import LoopSettings, RigLoop, StopRequest
+from rig.loop import RigLoop, StopRequest
 from rig.outcome import records_to_columns
 from rig.rig_io import RigIO
 from rig.run_log import log_path_for, open_run_log
@@ -130,11 +130,8 @@ class Session:
         limits = build.safety_limits(config)
         if soft_limits_m is not None:
             limits = replace(limits, soft_limits_m=soft_limits_m)
-        # Open-loop motions follow the measured position, so only their own reference counts.
-        settings = LoopSettings(period_s=config.loop.period_s, duration_s=motion.duration_s,
-                                sensor_wait_s=config.loop.sensor_wait_s,
-                                overrun_trip_after=config.loop.overrun_trip_after,
-                                arm_fresh_cycles=config.loop.arm_fresh_cycles)
+        # A motion's reference starts where the piston is (no approach); a controller run approaches its start.
+        settings = build.loop_settings(config, motion, duration_s=motion.duration_s)
         io: _FaultResetOnStart | _ValveDisabled = _FaultResetOnStart(self.io())
         if not arm_valve:
             io = _ValveDisabled(io)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from logs.record import LoopState
 from rig import build
 from rig.commission import identify
 from rig.commission.motions import ConstantOpening, FillChamberA, Hold, Ramp, Staircase, ValveModel
@@ -623,9 +624,10 @@ def step_tune(session: Session, settings: Settings) -> StepResult:
             outcome = simulate(trial)
             s = outcome.summary
             # The paper's compensation opens the valve fully at breakaway by design: judge the rest.
-            commands = [abs(r.command_a_m) for r in outcome.result.records if not r.breakaway]
+            commands = [abs(r.command_a_m) for r in outcome.result.records
+                        if not r.breakaway and r.state == int(LoopState.RUN)]
             candidates.append({"pole": pole, "friction_compensation": compensation, "trip": outcome.trip,
-                               "max_error_m": s["max_abs_error_m"], "rms_error_m": s["rms_error_m"],
+                               "max_error_m": _number(s.get("max_abs_error_m")), "rms_error_m": _number(s.get("rms_error_m")),
                                "peak_command_m": float(np.nanmax(commands)) if commands else math.nan})
     fit = [c for c in candidates if c["trip"] is None and c["peak_command_m"] <= settings.spool_headroom * max_spool
            and math.isfinite(c["max_error_m"])]
@@ -648,7 +650,7 @@ def step_tune(session: Session, settings: Settings) -> StepResult:
     session.confirm(f"tune: the piston moves to {start:+.3f} m, then follows the paper's cosine "
                     f"{start:+.3f} -> {trajectory['offset_m'] + trajectory['amplitude_m']:+.3f} m in 2 s "
                     f"with {config.controller.name}, poles -{pole:g}")
-    _move_to(session, "tune", start, settings.move_speed_mps, "to-start")
+    # The verification run approaches its start itself, as rig run does (trajectory.approach).
     verify_config = _merge_config(config, {**overlay, "trajectory": trajectory})
     run = session.run_controller("tune", "verification", verify_config)
     c = run.columns
@@ -672,12 +674,12 @@ def step_tune(session: Session, settings: Settings) -> StepResult:
 
 def _trial_config(config: RigConfig, trajectory: dict[str, Any], pole: float, compensation: bool,
                   noise_pa: float) -> RigConfig:
-    start = trajectory["offset_m"] - trajectory["amplitude_m"]
     overlay = {
         "controller": {"poles": [-pole] * 3, "friction_compensation": compensation},
         "estimator": {"bandwidth_rad_s": float(min(max(8.0 * pole, 60.0), 0.4 / config.loop.period_s))},
         "trajectory": trajectory,
-        "plant": {"initial": {"position_m": start, "velocity_mps": 0.0}},
+        # From the stroke's centre, as the verification run will: rig run's approach is part of the trial.
+        "plant": {"initial": {"position_m": trajectory["offset_m"], "velocity_mps": 0.0}},
         "simulate": {"sensors": "modelled"},
         "calibration": {"encoder_zero_counts": 0},
         "logging": {"enabled": False},
@@ -694,6 +696,11 @@ def _merge_config(config: RigConfig, overlay: dict[str, Any]) -> RigConfig:
     from rig.config import _deep_merge, _validate
 
     return _validate(RigConfig, _deep_merge(config.model_dump(), overlay))
+
+
+def _number(value: Any) -> float:
+    """A summary figure as a float (nan when the run never got that far)."""
+    return float(value) if isinstance(value, (int, float)) else math.nan
 
 
 def _fmt(value: float, unit: str) -> str:
