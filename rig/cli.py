@@ -226,13 +226,14 @@ def _write_simulation_log(config, outcome, path) -> str | None:
 
 def _run(args: argparse.Namespace) -> int:
     from rig import build
-    from rig.config import check_duration, load_config
+    from rig.config import check_duration, check_run_length, load_config
     from rig.log_target import check_room_for_run, prepare_log_path, wants_log
     from rig.run import run
 
     duration_s = check_duration(args.duration)
     overrides = list(args.overrides) + (["trajectory.approach.enabled=false"] if args.no_approach else [])
     config = load_config(args.config, overrides, args.calibration)
+    check_run_length(config, duration_s)
     _warn_widened(config)
     path = None
     if wants_log(config, args.log, args.no_log):

@@ -47,7 +47,7 @@ MAX_CONFIG_VALUES = 100_000
 CAN_TIME_MIN_S = 1.0e-3
 CAN_TIME_MAX_S = 65.535
 MAX_RUN_S = 24 * 3600.0
-MAX_RUN_CYCLES = 20_000_000
+MAX_RUN_CYCLES = 4_000_000     # each cycle record (~1 KB) stays in memory until the run's summary: 66 min at 1 kHz
 ARM_TIMEOUT_S = 2.0           # how long the loop waits for fresh sensors when arming (rig.loop.LoopSettings)   # every cycle record is kept in memory until the run's summary
 
 # A key in a free-form section whose name ends in a unit holds a number.
@@ -129,8 +129,8 @@ class _Section(BaseModel):
 class InitialState(_Section):
     position_m: float = Field(-0.5, ge=-10, le=10)
     velocity_mps: float = Field(0.0, ge=-10, le=10)
-    pressure_a_pa: float = Field(4.5e5, gt=0, le=1e7)
-    pressure_b_pa: float = Field(4.2e5, gt=0, le=1e7)
+    pressure_a_pa: float = Field(4.5e5, ge=1e3, le=1e7)   # absolute
+    pressure_b_pa: float = Field(4.2e5, ge=1e3, le=1e7)
 
 
 ForcePoint = tuple[Annotated[float, Field(ge=-10, le=10)], Annotated[float, Field(ge=0, le=1e5)]]
@@ -159,9 +159,9 @@ class Friction(_Section):
 
 class Valve(_Section):
     layout: Literal["five_port", "two_three_port"] = "five_port"
-    max_spool_m: float = Field(1.0e-3, gt=0, le=0.05)
-    port_width_m: float = Field(8.0e-3, gt=0, le=0.5)
-    port_width_b_m: float | None = Field(None, gt=0, le=0.5)   # two-valve rigs: valve B if it differs
+    max_spool_m: float = Field(1.0e-3, ge=1e-5, le=0.05)
+    port_width_m: float = Field(8.0e-3, ge=1e-5, le=0.5)
+    port_width_b_m: float | None = Field(None, ge=1e-5, le=0.5)   # two-valve rigs: valve B if it differs
     time_constant_s: float = Field(0.0, ge=0, le=1.0)
     null_offset_m: float = Field(0.0, ge=-0.05, le=0.05)
     dead_band_m: float = Field(0.0, ge=0, le=0.05)
@@ -177,16 +177,16 @@ class Valve(_Section):
 
 class Plant(_Section):
     mass_kg: float = Field(10.0, ge=0.01, le=1e4)     # 10 g: the lightest piston and rod
-    bore_m: float = Field(0.032, gt=0, le=1.0)
+    bore_m: float = Field(0.032, ge=1e-3, le=1.0)          # 1 mm: below any cylinder made
     rod_m: float = Field(0.0, ge=0, le=1.0)            # 0: rodless (A_a = A_b)
     stroke_m: float = Field(1.0, gt=0, le=20.0)
-    dead_length_m: float = Field(0.10, gt=0, le=10.0)
+    dead_length_m: float = Field(0.10, ge=1e-3, le=10.0)   # ports and tubing: never under 1 mm of bore
     supply_pa: float = Field(6.0e5, gt=0, le=5e6)      # 50 bar: past any pneumatic valve's rating
     exhaust_pa: float = Field(1.0e5, ge=1e4, le=5e6)   # absolute; 0.1 bar is already a good vacuum
     temperature_k: float = Field(293.0, ge=150, le=600)
-    discharge_coefficient: float = Field(0.8, gt=0, le=1)
+    discharge_coefficient: float = Field(0.8, ge=0.05, le=1)
     heat_ratio: float = Field(1.4, gt=1, le=1.7)       # 1.67 for a monatomic gas is the physical ceiling
-    gas_constant_jpkgk: float = Field(287.0, gt=0, le=5000)
+    gas_constant_jpkgk: float = Field(287.0, ge=50, le=5000)   # SF6 57 to hydrogen 4124
     friction: Friction = Friction()
     valve: Valve = Valve()
     initial: InitialState = InitialState()
@@ -615,10 +615,13 @@ class RigConfig(_Section):
         if beat < period:
             raise ValueError(f"can.heartbeat_period_s: {beat:g} s is shorter than loop.period_s ({period:g} s); "
                              "the rig sends its heartbeat from the loop")
+        if self.trajectory.kind != "segments" and self.trajectory.duration_s < period:
+            raise ValueError(f"trajectory.duration_s: {self.trajectory.duration_s:g} s is shorter than one "
+                             f"loop.period_s ({period:g} s)")
         run_s = self.trajectory.duration_s + self.trajectory.hold_s
         if run_s / period > MAX_RUN_CYCLES:
             raise ValueError(f"trajectory.duration_s: {run_s:g} s (with hold_s) at loop.period_s {period:g} s is "
-                             f"{run_s / period:.3g} cycles, more than the {MAX_RUN_CYCLES:.0e} a run may hold in memory")
+                             f"{run_s / period:.3g} cycles, more than the {MAX_RUN_CYCLES:.0e} a run may hold in memory (about 1 KB each)")
         return self
 
     def true_plant(self) -> Plant:
@@ -643,6 +646,14 @@ def check_duration(duration_s: Any, key: str = "--duration") -> float | None:
     if not math.isfinite(value) or not 0 < value <= MAX_RUN_S:
         raise ConfigError(f"{key}: must be a finite number of seconds > 0 and <= {MAX_RUN_S:g} (got {duration_s})")
     return value
+
+
+def check_run_length(config: RigConfig, duration_s: float | None) -> None:
+    """--duration at the loop's period must fit in what a run may hold in memory."""
+    if duration_s is not None and duration_s / config.loop.period_s > MAX_RUN_CYCLES:
+        raise ConfigError(f"--duration: {duration_s:g} s at loop.period_s {config.loop.period_s:g} s is "
+                          f"{duration_s / config.loop.period_s:.3g} cycles, more than the {MAX_RUN_CYCLES:.0e} a run "
+                          "may hold in memory (about 1 KB each)")
 
 
 # ------------------------------------------------------------------ loading

@@ -228,8 +228,8 @@ def listed_cases() -> list[Case]:
     for name in ("../../x", "a/b", "..", ".hidden", "/abs", "x" * 300, "nul\\0byte", "what?*"):
         cases.append(Case(f"logging.name={name[:20]!r}", "logging.name not a plain name", (f"logging.name={name}",),
                           names="logging.name"))
-    for value in ("-1", "nan", "inf", "-inf", "0", "1e300", "abc", ""):
-        for command in ("run", "emulate"):
+    for value in ("-1", "nan", "inf", "-inf", "0", "1e300", "abc", "", "80000"):
+        for command in ("run", "emulate") if value != "80000" else ("run",):   # 22 h: too long for memory
             cases.append(Case(f"{command} --duration {value!r}", "--duration", (), command=command,
                               extra=(f"--duration={value}",), names="--duration", base=1))
     return cases
