@@ -144,7 +144,11 @@ def summarize(
 
 
 def _approach(cycles: Mapping[str, np.ndarray]) -> dict | None:
-    """The move to the trajectory's start before tracking (None: tracking started where the piston was)."""
+    """The move to the trajectory's start before tracking (None: tracking started where the piston was).
+
+    from_m: where the piston was measured at arming (the move's first reference); to_m: the reference
+    where the approach ended, the trajectory's start unless a trip cut the approach short.
+    """
     if "state" not in cycles:
         return None
     moving = np.asarray(cycles["state"]) == int(LoopState.APPROACH)

@@ -197,7 +197,7 @@ class RigLoop:
         self.safety.reset()
         if move is not None and not settings.approach_enabled:
             return (f"refused before start: the piston is at {measured_m:+.4f} m, the trajectory starts at "
-                    f"{start_m:+.4f} m (approach disabled)")
+                    f"{start_m:+.4f} m (no approach: --no-approach or trajectory.approach.enabled false)")
         if move is not None:
             cycles = math.ceil(move.duration_s / period - 1e-9)
             self._set_state(LoopState.APPROACH, f"from {measured_m:+.4f} m to {start_m:+.4f} m in {cycles * period:.2f} s")
