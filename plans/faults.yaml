@@ -23,6 +23,7 @@ scenarios:
   - name: heartbeat_silence
     description: the devices stop heartbeating at 0.5 s (their PDOs go on)
     faults: {heartbeat_silence_after_s: 0.5}
+    duration_s: 10.0     # the watchdogs are wall time (3 s in lockstep): room to notice before the end
     criteria:
       trip: heartbeat
 

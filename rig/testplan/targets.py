@@ -34,6 +34,9 @@ from rig.testplan.verdict import CaseResult
 
 TARGETS = ("sim", "emulator", "bus")
 TRACE_POINTS = 1500
+# Above the lockstep wait for an answer (rig.can_io lockstep_wait_s, 1 s): on a loaded 2-CPU machine a lockstep
+# rig held up > 0.3 s, and one lost answer held it 1 s: each time the valve went safe (EMCY 0x8130).
+LOCKSTEP_HEARTBEAT_TIMEOUT_S = 3.0
 _TAIL_LINES = 12
 
 
@@ -58,7 +61,12 @@ def case_config(case: Case, target: str) -> RigConfig:
         overrides.insert(0, override("loop.lockstep", not case.realtime))
         if not case.realtime:
             # Lockstep gains nothing from SCHED_FIFO and pinning; cases in parallel must not share pinned CPUs.
-            overrides.insert(1, override("loop.realtime.enabled", False))
+            # The model only moves on a SYNC, so a process held up on a busy CI machine is no hazard there:
+            # the heartbeat watchdogs (wall time) get LOCKSTEP_HEARTBEAT_TIMEOUT_S unless the plan says otherwise.
+            overrides[1:1] = [override("loop.realtime.enabled", False),
+                              override("safety.widen", ["heartbeat_timeout_s"]),
+                              override("safety.heartbeat_timeout_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S),
+                              override("emulator.heartbeat_timeout_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S)]
     config = load_config(case.config_path, overrides)
     if case.duration_s is not None:
         hold = case.duration_s - config.trajectory.duration_s
