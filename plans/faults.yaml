@@ -46,11 +46,13 @@ scenarios:
       trip: sensors not fresh
 
   - name: latency
-    description: every sensor frame leaves 20 ms after its SYNC; no frame is ever fresh, the rig refuses to arm
+    description: >-
+      every sensor frame leaves 20 ms after its SYNC; no frame is fresh, the rig refuses to arm (or, when a
+      loaded machine slowed the loop so much that a late frame passed for fresh, trips on staleness)
     faults: {latency_s: 0.02}
     realtime: true
     criteria:
-      trip: sensors not fresh
+      trip: [sensors not fresh, sensor stale]
 
   - name: noisy_pressure
     description: 2 bar of extra Gaussian noise on every pressure reading

@@ -81,8 +81,8 @@ class Criteria(_Strict):
 
     model_config = ConfigDict(extra="allow", frozen=True)
     # none: the run must end without a trip; any: a trip is expected, whatever it is;
-    # other text: a trip whose reason contains it (case-insensitive).
-    trip: str | None = None
+    # other text: a trip whose reason contains it (case-insensitive); a list: any one of them.
+    trip: str | list[str] | None = None
     safe_command: bool | None = None   # the last valve setpoint on the bus is the safe one (disabled, 0)
 
     @model_validator(mode="before")

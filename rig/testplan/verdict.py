@@ -94,15 +94,17 @@ def judge(result: CaseResult, criteria: Criteria, figures_of: Mapping[str, Mappi
     return result
 
 
-def _trip_check(expected: str, trip: str | None) -> Check:
-    wanted = expected.strip().lower()
-    if wanted == "none":
+def _trip_check(expected: str | list[str], trip: str | None) -> Check:
+    alternatives = [expected] if isinstance(expected, str) else list(expected)
+    wanted = [a.strip().lower() for a in alternatives]
+    shown = " or ".join(repr(a) for a in alternatives)
+    if wanted == ["none"]:
         return Check("trip", trip is None, "no trip" if trip is None else f"tripped: {trip} (expected no trip)")
     if trip is None:
-        return Check("trip", False, f"no trip (expected {'one' if wanted == 'any' else repr(expected)})")
-    if wanted == "any" or wanted in trip.lower():
+        return Check("trip", False, f"no trip (expected {'one' if wanted == ['any'] else shown})")
+    if wanted == ["any"] or any(w in trip.lower() for w in wanted):
         return Check("trip", True, f"tripped as expected: {trip}")
-    return Check("trip", False, f"tripped: {trip} (expected {expected!r})")
+    return Check("trip", False, f"tripped: {trip} (expected {shown})")
 
 
 def _safe_command_check(result: CaseResult) -> Check:

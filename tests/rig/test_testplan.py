@@ -109,8 +109,10 @@ def test_ratio_bounds_compare_with_the_named_case() -> None:
     ("none", None, True), ("none", "following error +51 mm", False),
     ("any", "x", True), ("any", None, False),
     ("Following Error", "following error +51 mm exceeds ...", True), ("heartbeat", "following error", False),
+    (["sensors not fresh", "sensor stale"], "sensor stale: no fresh encoder frame", True),
+    (["sensors not fresh", "sensor stale"], "heartbeat late", False),
 ])
-def test_trip_criteria(expected: str, trip: str | None, passed: bool) -> None:
+def test_trip_criteria(expected: str | list[str], trip: str | None, passed: bool) -> None:
     verdict = judge(result(trip=trip), Criteria.model_validate({"trip": expected}), {}).verdict
     assert (verdict == Verdict.PASS) is passed
 

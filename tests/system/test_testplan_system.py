@@ -75,7 +75,8 @@ def test_every_injected_fault_trips_as_expected_and_leaves_the_valve_safe(tmp_pa
     xml, cases = junit_cases(junit)
     plan = load_plan(PLANS / "faults.yaml")
     assert xml.tests == len(plan.scenarios) and xml.failures == 0 and xml.errors == 0 and xml.skipped == 0
-    expected = {s.name: s.criteria["trip"] for s in plan.scenarios}
+    expected = {s.name: [s.criteria["trip"]] if isinstance(s.criteria["trip"], str) else s.criteria["trip"]
+                for s in plan.scenarios}
     for case in cases:
         log = logged(case)
         control, setpoint = last_valve_command(log)          # decoded here, apart from rig test's own check
@@ -83,7 +84,7 @@ def test_every_injected_fault_trips_as_expected_and_leaves_the_valve_safe(tmp_pa
         run = read_run(log)
         assert run.complete
         trips = [e.message for e in run.events if e.kind.startswith("trip")]
-        assert trips and expected[case.name].lower() in trips[-1].lower(), (case.name, trips)
+        assert trips and any(e.lower() in trips[-1].lower() for e in expected[case.name]), (case.name, trips)
         emulator_out = (log.parent / "emulator.out").read_text()
         assert "emulator stopped" in emulator_out and "Traceback" not in emulator_out
 
