@@ -16,6 +16,7 @@ import itertools
 import json
 import os
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -190,3 +191,15 @@ def test_run_trips_at_the_next_cycle_after_the_failed_write_and_says_what_the_fi
     # The loop asks the writer's status every cycle: it knows at the next one (a VM stall may add a period).
     assert summary["log_failure_noticed_after_periods"] <= 2, summary
     assert setpoints and setpoints[-1].setpoint_m == 0.0 and not setpoints[-1].enable
+
+
+def test_the_real_command_on_a_full_disk() -> None:
+    with tmpfs("200k") as disk:
+        fill(disk)
+        for command in (["run", PAPER, *_virtual(), "--quiet"], ["simulate", PAPER]):
+            done = subprocess.run([sys.executable, "-m", "rig.cli", *command, "--set", f"logging.directory={disk}"],
+                                  capture_output=True, text=True, cwd=ROOT, timeout=120)
+            line = _one_line(done.stderr, command[0])
+            assert done.returncode == EXIT_USER_ERROR and ("full" in line or "free" in line), done.stderr
+            if command[0] == "simulate":
+                assert "max |position error|" in done.stdout
