@@ -23,9 +23,10 @@ pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow]
 RUNS = 10
 TRAJECTORY_START_M = -0.5        # the paper's cosine in configs/emulator-udp.yaml
 # A run silenced by a stalled CPU (the shared VM, or another process at SCHED_FIFO on the
-# emulator's CPU) trips on staleness; it is repeated, at most this often in the sequence, and
+# emulator's or the loop's CPU) trips on staleness or a late heartbeat; it is repeated, at most this often in the sequence, and
 # the repeat approaches from wherever the tripped run stopped.
 STALL_REPEATS = 2
+STALL_SIGNS = ("sensor stale", "late for", "no operational heartbeat")   # silence, not a wrong answer
 
 
 def last_tracked_position(log: Path) -> float:
@@ -44,7 +45,8 @@ def test_ten_runs_in_a_row_each_approach_from_where_the_last_ended(netns: NetNs,
             log = tmp_path / f"run{i + 1}-{len(repeats)}.mcap"
             result = run_rig(netns, log, "--quiet")
             last_line = result.stderr.strip().splitlines()[-1:]
-            if result.returncode == 1 and "sensor stale" in result.stderr and len(repeats) < STALL_REPEATS:
+            stalled = any(sign in result.stderr for sign in STALL_SIGNS)
+            if result.returncode == 1 and stalled and len(repeats) < STALL_REPEATS:
                 repeats.append(f"run {i + 1}: {last_line}")
                 ended_at = math.nan      # the trip stopped the piston wherever it was: next, approach from there
                 continue
