@@ -28,25 +28,22 @@ def load(config_path: str | Path, overrides: list[str], calibration_path: Path) 
 def commission(config_path: str | Path, overrides: list[str], steps: list[str], calibration_path: Path,
                sim: bool = False, assume_yes: bool = False, progress: bool = True, report_dir: Path | None = None,
                session: Session | None = None, out=None) -> CommissionOutcome:
-    from rig.process import stop_on_signals
+    from rig.clock import release_realtime
+    from rig.process import claim_realtime, stop_on_signals
 
     out = out or sys.stdout
     config = load(config_path, overrides, calibration_path)
     session = session or Session(config, sim=sim, assume_yes=assume_yes, progress=progress)
     outcome = CommissionOutcome(calibration_path=calibration_path)
-    with stop_on_signals(lambda name: session.request_stop(f"e-stop: {name}")):
-        for name in steps:
-            print(f"== commission {name}", file=out, flush=True)
-            try:
-                result = run_step(name, session)
-            except (CommissionError, RigIOError) as exc:
-                outcome.error = str(exc)
-                break
-            outcome.results.append(result)
-            outcome.calibration = calibration.merge_step(calibration_path, name, result.overlay, result.measurements)
-            print(format_result(result), file=out, flush=True)
-            # The next step works with everything found so far (--set still wins).
-            session.replace_config(load(config_path, overrides, calibration_path))
+    # As rig run: the loop's real-time options (nothing but the gc in lockstep or in process).
+    granted = claim_realtime(config.loop.realtime, "loop", lockstep=config.loop.lockstep or sim)
+    for note in granted.notes:
+        print(f"warning: {note}", file=sys.stderr)
+    try:
+        with stop_on_signals(lambda name: session.request_stop(f"e-stop: {name}")):
+            _run_steps(steps, session, outcome, config_path, overrides, calibration_path, out)
+    finally:
+        release_realtime(granted)
     if outcome.error is None:
         print(f"calibration: {calibration_path}", file=out)
     if report_dir is not None:
@@ -55,6 +52,22 @@ def commission(config_path: str | Path, overrides: list[str], steps: list[str], 
         page = write_report(report_dir, outcome, config_path)
         print(f"report: {page}", file=out)
     return outcome
+
+
+def _run_steps(steps: list[str], session: Session, outcome: CommissionOutcome, config_path: str | Path,
+               overrides: list[str], calibration_path: Path, out) -> None:
+    for name in steps:
+        print(f"== commission {name}", file=out, flush=True)
+        try:
+            result = run_step(name, session)
+        except (CommissionError, RigIOError) as exc:
+            outcome.error = str(exc)
+            return
+        outcome.results.append(result)
+        outcome.calibration = calibration.merge_step(calibration_path, name, result.overlay, result.measurements)
+        print(format_result(result), file=out, flush=True)
+        # The next step works with everything found so far (--set still wins).
+        session.replace_config(load(config_path, overrides, calibration_path))
 
 
 def format_result(result: StepResult) -> str:

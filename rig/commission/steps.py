@@ -11,6 +11,7 @@ already safe by then (every motion ends with the loop's safe path).
 from __future__ import annotations
 
 import datetime as dt
+import importlib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +24,7 @@ from rig.commission import identify
 from rig.commission.motions import ConstantOpening, FillChamberA, Hold, Ramp, Staircase, ValveModel
 from rig.commission.session import CommissionError, MotionRun, Session, net_force
 from rig.config import RigConfig
+from rig.rig_io import RigIOError
 
 STEPS = ("bus", "sensors", "valve", "stroke", "friction", "tune")
 
@@ -226,15 +228,36 @@ def step_bus(session: Session, settings: Settings) -> StepResult:
         return result
     session.say(f"bus: expecting {', '.join(f'{r} {getattr(nodes, r):#04x}' for r in roles)} on "
                 f"{config.can.interface} {config.can.channel}")
-    io = session.io()
+    try:   # rig bus scan (#10: NMT state, CANopen identity over SDO); before it lands, the heartbeats
+        bus_scan = importlib.import_module("rig.bus_scan")
+    except ImportError:
+        return _bus_by_heartbeats(session, result, roles)
+    reports, others = bus_scan.scan(config)
+    rows, devices = [], {}
+    for r in reports:
+        identity = getattr(r, "identity", None)
+        ident = {k: getattr(identity, k) for k in ("device_type", "vendor_id", "product_code", "revision", "serial")
+                 if identity is not None and getattr(identity, k, None) is not None}
+        devices[r.role] = {"node": r.node_id, "driver": r.driver, "state": r.state or "silent", **ident}
+        rows.append([r.role, f"{r.node_id:#04x}", r.driver, r.state or "-",
+                     f"{ident['vendor_id']:#010x}/{ident['product_code']:#010x}" if "vendor_id" in ident else "-",
+                     "ok" if r.problem is None else r.problem])
+    result.tables.append(("bus scan", ["role", "node", "driver", "state", "vendor/product", "check"], rows))
+    result.measurements = {"devices": devices, "unexpected_nodes": list(others)}
+    problem = bus_scan.problems_line(reports)
+    if problem:
+        raise CommissionError(f"bus: {problem}")
+    return result
+
+
+def _bus_by_heartbeats(session: Session, result: StepResult, roles: list[str]) -> StepResult:
+    """Without the bus scan: bring the devices up as rig run does and read their NMT states."""
+    nodes = session.config.can.nodes
+    io = build.can_rig(session.config)
     try:
         io.configure(0.0)     # NMT start and every device's heartbeat, or one line naming the silent ones
-        from rig.can_io import CanRig
-
-        if not isinstance(io, CanRig):
-            raise TypeError("the bus step needs the rig's CAN devices")
         states = {r: _state_name(io.heartbeats.status(r).state) for r in roles}
-    except Exception as exc:
+    except RigIOError as exc:
         io.make_safe()
         io.close()
         raise CommissionError(f"bus: {exc}") from None
