@@ -13,6 +13,7 @@ from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Generic, TypeVar
+from typing import Protocol as TypingProtocol
 
 import can
 
@@ -69,6 +70,42 @@ class ValveStatusMeasurement(Measurement):
     @property
     def safe_position(self) -> bool:
         return bool(self.status & StatusWord.SAFE_POSITION)
+
+
+# -- the seam: what the rig asks of each kind of device -------------------------------------
+class PositionSensor(TypingProtocol):
+    """Anything that gives the piston position per SYNC (the DBC encoder, a CiA 406 encoder, ...)."""
+
+    def subscriptions(self) -> Mapping[int, Handler]: ...
+
+    def read(self) -> EncoderMeasurement | None: ...
+
+    def fresh(self, sync_counter: int) -> bool: ...
+
+
+class PressureSensor(TypingProtocol):
+    """Chamber and supply pressures per SYNC."""
+
+    def subscriptions(self) -> Mapping[int, Handler]: ...
+
+    def read(self) -> PressureMeasurement | None: ...
+
+    def fresh(self, sync_counter: int) -> bool: ...
+
+
+class Valve(TypingProtocol):
+    """One valve amplifier: a setpoint frame per cycle out, its status in."""
+
+    valve_index: int
+    status_message: str          # the DBC message of its status (its SYNC divider)
+
+    def subscriptions(self) -> Mapping[int, Handler]: ...
+
+    def setpoint_frame(self, spool_m: float, *, enable: bool = True, fault_reset: bool = False) -> can.Message: ...
+
+    def read(self) -> ValveStatusMeasurement | None: ...
+
+    def fresh(self, sync_counter: int) -> bool: ...
 
 
 M = TypeVar("M", bound=Measurement)

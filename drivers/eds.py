@@ -67,8 +67,10 @@ def device_type(od: ObjectDictionary) -> int:
     return int(default(od, 0x1000))
 
 
-def object_name(od: ObjectDictionary, index: int, subindex: int = 0) -> str:
+def object_name(od: ObjectDictionary | None, index: int, subindex: int = 0) -> str:
     """'0x1017 Producer heartbeat time' or '0x1400:05 Event timer (deadline)'."""
+    if od is None:
+        return f"{index:#06x}:{subindex:02x}"
     try:
         var = variable(od, index, subindex)
     except KeyError:

@@ -51,7 +51,7 @@ from plant_emulator.node_emcy import EMCY_ERROR_RESET, EMCY_HEARTBEAT_ERROR, EMC
 __all__ = ["EMCY_ERROR_RESET", "EMCY_HEARTBEAT_ERROR", "EmulatorNode", "NodeParams", "NodeStats"]
 from plant_emulator.node_time import ModelTime
 from plant_emulator.plant import Plant
-from plant_emulator.sensors import SensorModel
+from plant_emulator.sensors import SensorModel, SensorReadings
 
 Clock = Callable[[], float]
 
@@ -144,6 +144,8 @@ class EmulatorNode:
         self._advanced_for_next = False             # the plant is already at the next SYNC's model time
         self._frames_ready = False                  # the TPDOs hold a sample of the plant as it is now
         self._setpoints_pending = 0                 # valves' setpoints since the last SYNC
+        self._readings: SensorReadings | None = None  # the last sensor sample, and the model time it shows
+        self._readings_t = -1.0
         self._delayed: list[tuple[float, int, can.Message]] = []
         self._delayed_seq = 0
 
@@ -286,7 +288,10 @@ class EmulatorNode:
             if now >= end:
                 break
             if now >= wake:
-                wake = self.service(now)
+                # Frames that queued while this process was held up come first: a setpoint waiting
+                # in the socket is no missed RPDO deadline, nor a heartbeat the rig failed to send.
+                self.poll()
+                wake = self.service(clock())
             errors = self.health.receive_errors
             msg = port.recv(max(0.0, min(wake, end) - clock()))
             if msg is not None:
@@ -307,16 +312,15 @@ class EmulatorNode:
         if data and not 1 <= counter <= SYNC_COUNTER_MAX:
             self.health.out_of_range += 1     # CiA 301: a SYNC counter runs 1..240
             return
-        lockstep = self.params.lockstep
-        if not lockstep and _queued_s(msg) > STALE_SYNC_PERIODS * self.params.period_s:
+        answering = [d for d in self.devices.values() if d.nmt.operational]
+        if not answering:
+            self.stats.syncs_ignored += 1
+            return
+        if not self.params.lockstep and _queued_s(msg) > STALE_SYNC_PERIODS * self.params.period_s:
             # Held up (a stalled CPU) while SYNCs queued: answering each in turn would keep every
             # answer behind, and the rig takes an answer at most one cycle late. Answer the newest.
             self.stats.syncs_stale += 1
             self._advanced_for_next = self._frames_ready = False
-            return
-        answering = [d for d in self.devices.values() if d.nmt.operational]
-        if not answering:
-            self.stats.syncs_ignored += 1
             return
         if self._advanced_for_next and self._frames_ready:
             self.stats.syncs_prepared += 1
@@ -342,6 +346,8 @@ class EmulatorNode:
 
     def _prepare_next_answer(self) -> None:
         """All setpoints are in: advance to the next SYNC's model time and fill the TPDOs now."""
+        if not self.time.running:
+            return   # nothing moves before the first enable (and lockstep's first SYNC samples t = 0)
         if self.time.advance_for_next_sync(self._last_sync_t_s, self.commands()):
             self._timed_faults()
         self._advanced_for_next = True
@@ -349,7 +355,12 @@ class EmulatorNode:
 
     def _fill_frames(self) -> None:
         state = self.plant.state
-        readings = self.sensors.sample(state, self.plant.supply_pa)
+        readings = self._readings
+        if readings is None or self._readings_t != self.plant.t_s or not self.time.running:
+            # One sensor sample per model instant: a status change re-fills the frames without a new
+            # noise draw, so the emulator's noise sequence stays the one `rig simulate` draws.
+            readings = self._readings = self.sensors.sample(state, self.plant.supply_pa)
+            self._readings_t = self.plant.t_s
         if self.encoder is not None:
             self.encoder.fill(int(_clip(readings.encoder_counts, self._range("Encoder_Position", "Position"))))
         if self.pressures is not None:

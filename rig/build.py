@@ -233,16 +233,19 @@ def node_ids(nodes: cfg.Nodes) -> NodeIds:
 def can_rig(config: cfg.RigConfig) -> CanRig:
     """The rig's devices over the configured bus."""
     from drivers.protocol import CanProtocol
+    from rig.can_devices import can_devices
     from rig.can_io import CanRig, CanRigSettings
 
-    return CanRig(CanProtocol(node_ids(config.can.nodes)), CanRigSettings(
+    protocol = CanProtocol(node_ids(config.can.nodes))
+    return CanRig(protocol, CanRigSettings(
         bus=config.can.bus_kwargs(),
         layout=ValveLayout(config.plant.valve.layout),
         encoder_zero_counts=config.calibration.encoder_zero_counts,
         heartbeat_timeout_s=config.safety.heartbeat_timeout_s,
         heartbeat_period_s=config.can.heartbeat_period_s,
         lockstep=config.loop.lockstep,
-    ))
+        sdo_timeout_s=config.devices.sdo_timeout_s,
+    ), can_devices(config, protocol))
 
 
 def simulated_rig(config: cfg.RigConfig, duration_s: float | None = None) -> SimulatedRig:

@@ -1,9 +1,15 @@
 """The rig's devices over CAN, behind the same RigIO as the simulated rig.
 
-Configure: open the bus (any python-can transport), NMT-start the nodes and
-wait for each device's heartbeat. Each cycle: SYNC, then collect the answers
-that echo its counter (or give up at the wait deadline), setpoint(s) out.
-Device logic lives in drivers/; this module only sequences it.
+CanRig is given its devices (rig.can_devices: which driver from the config) and
+only sequences them. Configure: open the bus (any python-can transport; it
+receives only the devices' ids), NMT pre-operational, SDO bring-up of every
+CANopen device (write and read back heartbeat times, RPDO deadline,
+transmission types; check the device type), then boot-up of the rig's
+heartbeat, NMT start and each device's operational heartbeat. Each cycle:
+SYNC, then collect the answers that echo its counter (or give up at the wait
+deadline), setpoint(s) out. While armed, a cycle that sent no setpoint (the
+loop waiting for fresh sensors) repeats the hold setpoint after its SYNC, so
+the valves' RPDO deadline never sees the loop's own pauses.
 """
 
 from __future__ import annotations
@@ -17,22 +23,21 @@ from typing import Any
 import can
 
 from controllers.types import ValveLayout
+from drivers.bringup import BringUpError, BringUpReport, bring_up, sdo_network
 from drivers.bus import BusPort, open_bus
 from drivers.devices import (
     EmcyMonitor,
-    Encoder,
     EStopListener,
     HeartbeatMonitor,
     HeartbeatProducer,
     NmtMaster,
-    PressureSensors,
     SyncProducer,
-    ValveAmplifier,
 )
 from drivers.health import BusHealth
 from drivers.protocol import CanProtocol, NmtState, frame_bits_worst_case
 from drivers.router import FrameRouter
 from logs.record import CanFrame
+from rig.can_devices import RigDevices
 from rig.rig_io import DeviceReport, RigIOError, Sample
 
 NAN = math.nan
@@ -50,13 +55,23 @@ class CanRigSettings:
     lockstep: bool = False
     lockstep_wait_s: float = 1.0           # lockstep: how long a cycle waits for its answers
     log_frames: bool = True
+    sdo_timeout_s: float = 0.3
 
 
 class CanRig:
-    def __init__(self, protocol: CanProtocol, settings: CanRigSettings) -> None:
+    def __init__(self, protocol: CanProtocol, settings: CanRigSettings, devices: RigDevices) -> None:
         self.protocol = protocol
         self.settings = settings
-        self.valve_count = settings.layout.valve_count
+        self.devices = devices
+        self.encoder = devices.encoder
+        self.pressures = devices.pressures
+        self.valves = list(devices.valves)
+        self.valve_count = len(self.valves)
+        if self.valve_count != settings.layout.valve_count:
+            raise ValueError(f"layout {settings.layout.value} needs {settings.layout.valve_count} valve(s), "
+                             f"given {self.valve_count}")
+        self.notes = devices.notes
+        self.bringup: BringUpReport | None = None
         self.health = BusHealth()
         self.router = FrameRouter(protocol, self.health)
         self._port: BusPort | None = None
@@ -69,23 +84,27 @@ class CanRig:
         # time.time() base of msg.timestamp -> the loop's perf_counter base
         self._wall_to_perf = time.time() - time.perf_counter()
         self._safe_sent = False
+        self._armed = False
+        self._setpoint_sent = False     # this cycle sent its setpoints (else the next trigger() sends the hold)
 
     # ------------------------------------------------------------ bring-up
 
     def open(self) -> None:
-        """Open the bus (BusOpenError: a config the bus refuses); `rig run` does it before the loop starts."""
+        """Open the bus (BusOpenError: a config the bus refuses); `rig run` does it before the loop starts.
+
+        The bus receives only the devices' ids, the e-stop and the SDO replies (kernel filters on SocketCAN).
+        """
         if self._port is None:
-            bus = open_bus(dict(self.settings.bus))
-            self._port = BusPort(bus, own_ids=self.protocol.rig_tx_ids(self.settings.layout), health=self.health)
+            protocol, s = self.protocol, self.settings
+            sdo_replies = {0x580 + spec.node_id for spec in self.devices.sdo_specs}
+            accept = protocol.device_tx_ids(s.layout) | {protocol.ids.estop} | sdo_replies
+            self._port = BusPort(open_bus(dict(s.bus)), own_ids=protocol.rig_tx_ids(s.layout), health=self.health,
+                                 accept_ids=accept)
 
     def configure(self, now_s: float) -> None:
         protocol, s = self.protocol, self.settings
         self.open()
         sink = self._send_frame
-        resolution = protocol.encoder_resolution_m
-        self.encoder = Encoder(protocol, resolution_m=resolution, zero_offset_m=s.encoder_zero_counts * resolution)
-        self.pressures = PressureSensors(protocol)
-        self.valves = [ValveAmplifier(protocol, sink, i) for i in range(self.valve_count)]
         self.device_roles = ("encoder", "pressures") + _VALVE_ROLES[: self.valve_count]
         self.heartbeats = HeartbeatMonitor(protocol, dict.fromkeys(self.device_roles, s.heartbeat_timeout_s),
                                            clock=time.perf_counter)
@@ -97,10 +116,25 @@ class CanRig:
         self.nmt = NmtMaster(protocol, sink)
         self.heartbeat = HeartbeatProducer(protocol, sink, role="rig", period_s=s.heartbeat_period_s,
                                            clock=time.perf_counter)
+        self._bring_up()
         self.heartbeat.boot_up()
         self.heartbeat.state = NmtState.OPERATIONAL
         self.nmt.start()
         self._wait_for_devices()
+
+    def _bring_up(self) -> None:
+        """CiA 302-style: every node pre-operational, then each CANopen device configured over SDO."""
+        specs = self.devices.sdo_specs
+        if not specs:
+            return
+        for spec in specs:
+            self.nmt.enter_pre_operational(spec.node_id)
+        try:
+            with sdo_network(self._bus_port().bus) as network:
+                self.bringup = bring_up(network, specs, self.settings.sdo_timeout_s)
+        except BringUpError as error:
+            raise RigIOError(f"bring-up on {self._bus_name()}: {error}") from None
+        self._frames.clear()
 
     def _wait_for_devices(self) -> None:
         deadline = time.perf_counter() + self.settings.boot_timeout_s
@@ -124,17 +158,18 @@ class CanRig:
     def reset_faults(self, confirm_s: float = 0.02) -> list[str]:
         """Control word fault reset (enable cleared) on every valve; returns the valves that had a fault.
 
-        A valve latches its safe position after a lost rig heartbeat, an RPDO deadline or an e-stop
-        (a second run against a running emulator finds it so); call this before arm(). A fresh rig
-        process has no valve status yet (it comes with SYNCs), so a latched fault shows as the EMCY
-        error reset (CiA 301: code 0 when an error clears) heard within confirm_s of the reset.
+        A valve latches its safe position after a lost rig heartbeat, a missed RPDO deadline, an
+        out-of-range setpoint or an e-stop (a second run against a running emulator finds it so);
+        call this before arm(). A fresh rig process has no valve status yet (it comes with SYNCs),
+        so a latched fault shows as the EMCY error reset (CiA 301: code 0 when an error clears)
+        heard within confirm_s of the reset.
         """
         faulted = set()
-        for valve in getattr(self, "valves", []):
+        for valve in self.valves:
             status = valve.read()
             if status is not None and status.fault:
                 faulted.add("AB"[valve.valve_index])
-            valve.fault_reset()
+            self._send_frame(valve.setpoint_frame(0.0, enable=False, fault_reset=True))
         if self._port is not None and confirm_s > 0:
             self.emcy.pop_events()
             self.router.receive_until(self._port, time.perf_counter() + confirm_s, clock=time.perf_counter)
@@ -145,20 +180,32 @@ class CanRig:
 
     def arm(self, now_s: float) -> None:
         for valve in self.valves:
-            valve.send_setpoint(0.0, enable=True)
+            self._send_frame(valve.setpoint_frame(0.0, enable=True))
+        self._armed = True
+        self._setpoint_sent = True
         self._safe_sent = False
 
     # ------------------------------------------------------------ each cycle
 
     def trigger(self, cycle: int, now_s: float) -> None:
         self.heartbeat.tick()
+        if self._armed and not self._setpoint_sent:
+            # The last cycle sent no setpoint (arming waits for fresh sensors): the hold goes in its
+            # place, before this SYNC, so the valves' RPDO deadline never sees the loop's own pauses
+            # and every SYNC still follows exactly one setpoint per valve.
+            self._send_hold()
+        self._setpoint_sent = False
         self._previous_counter = self._counter
         self._counter = self.sync.send()
+
+    def _send_hold(self) -> None:
+        for valve in self.valves:
+            self._send_frame(valve.setpoint_frame(0.0, enable=True))
 
     def collect(self, cycle: int, wait_until_s: float) -> Sample:
         counter = self._counter
         encoder, pressures = self.encoder, self.pressures
-        due_valves = [v for v in self.valves if self.protocol.due_on_sync(_status_name(v.valve_index), counter)]
+        due_valves = [v for v in self.valves if self.protocol.due_on_sync(v.status_message, counter)]
         expected = 2 + len(due_valves)
 
         def answered() -> bool:
@@ -202,7 +249,8 @@ class CanRig:
 
     def send(self, spool_m: tuple[float, ...], now_s: float) -> None:
         for valve, u in zip(self.valves, spool_m, strict=True):
-            valve.send_setpoint(u, enable=True)
+            self._send_frame(valve.setpoint_frame(u, enable=True))
+        self._setpoint_sent = True
 
     def fault(self, now_s: float) -> str | None:
         estop = self.estop.event if self.estop.triggered else None
@@ -222,11 +270,12 @@ class CanRig:
 
     def make_safe(self) -> None:
         """Setpoint 0 with the amplifier disabled, on every valve; never raises."""
+        self._armed = False
         if self._port is None:
             return
-        for valve in getattr(self, "valves", []):
+        for valve in self.valves:
             try:
-                valve.disable()
+                self._send_frame(valve.setpoint_frame(0.0, enable=False))
             except Exception:  # noqa: BLE001 - the safe path must reach every valve
                 self.health.send_errors += 1
         self._safe_sent = True
@@ -280,6 +329,3 @@ class CanRig:
         bus = self.settings.bus
         return f"{bus.get('interface', 'default interface')} {bus.get('channel', '')}".strip()
 
-
-def _status_name(valve_index: int) -> str:
-    return ("ValveA_Status", "ValveB_Status")[valve_index]

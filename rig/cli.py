@@ -154,6 +154,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", dest="faults", action="append", default=[], metavar="NAME=VALUE",
                    help="inject a fault, e.g. --fault drop_rate=0.01 --fault stuck_encoder_after_s=1")
 
+    bus = sub.add_parser("bus", help="the CAN bus: `rig bus scan CONFIG`", description="the CAN bus")
+    bus_sub = bus.add_subparsers(dest="bus_command")
+    p = bus_sub.add_parser("scan", help="which nodes answer: NMT state, identity, device type against the config",
+                           description="which nodes answer: NMT state, identity (0x1018), device type (0x1000)")
+    p.add_argument("config", help="rig config (YAML), e.g. configs/emulator-udp.yaml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.set_defaults(handler=_bus_scan)
+
     p = add("report", _report, "print the figures of a run from its log alone", config=False)
     p.add_argument("log", help="RUN.mcap")
     p.add_argument("--json", action="store_true")
@@ -276,6 +285,19 @@ def _warn_widened(config) -> None:
 def _warn_damage(line: str | None, command: str) -> None:
     if line:
         print(f"rig {command}: {line}", file=sys.stderr)
+
+
+def _bus_scan(args: argparse.Namespace) -> int:
+    from rig.bus_scan import print_scan, problems_line, scan
+    from rig.config import load_config
+
+    reports, others = scan(load_config(args.config, args.overrides))
+    print_scan(reports, others, args.json, sys.stdout)
+    problems = problems_line(reports)
+    if problems:
+        print(f"rig bus scan: {problems}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def _report(args: argparse.Namespace) -> int:

@@ -54,7 +54,7 @@ def run(
     reporter = _Progress(logs, enabled=progress, period_s=config.loop.period_s)
     loop = build.rig_loop(config, io, clock, sinks=[*logs, reporter], stop=stop, duration_s=duration_s)
     granted = claim_realtime(rt, "loop", lockstep=config.loop.lockstep)
-    for note in granted.notes:
+    for note in (*io.notes, *granted.notes):
         reporter.warn(note)
     with stop_on_signals(lambda name: stop.request(f"e-stop: {name}"), restore_signals):
         try:

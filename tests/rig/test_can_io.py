@@ -37,7 +37,9 @@ WAIT_S = 5e-3   # a generous sensor wait: two threads share one interpreter here
 def virtual_config(*sets: str) -> RigConfig:
     channel = f"can-io-{next(_channels)}"
     return load_config(CONFIG, ["can.interface=virtual", f"can.channel={channel}", "can.bitrate=1000000",
-                                "safety.heartbeat_timeout_s=0.2", *sets])
+                                "safety.heartbeat_timeout_s=0.2",
+                                # two threads share one interpreter here: pauses beyond the 10 ms default deadline
+                                "devices.rpdo_deadline_s=0.5", *sets])
 
 
 class Emulator:
@@ -147,7 +149,8 @@ def test_malformed_and_unknown_frames_are_counted_and_harmless(rig: CanRig, byst
     bystander.send(can.Message(arbitration_id=protocol.ids.encoder, data=b"\x01\x02", is_extended_id=False))
     bystander.send(can.Message(arbitration_id=0x555, data=b"\x00", is_extended_id=False))
     cycle(rig, 3)
-    assert rig.health.wrong_dlc >= 1 and rig.health.unknown_id >= 1
+    # The wrong-length frame of a device id is counted; the foreign id never passes the bus filter.
+    assert rig.health.wrong_dlc >= 1 and rig.health.unknown_id == 0
     assert rig.fault(time.perf_counter()) is None
     samples = [cycle(rig) for _ in range(5)]
     assert any(s.fresh_position for s in samples)

@@ -1,0 +1,109 @@
+"""Which driver each device gets, from the config's `devices` section.
+
+The cyclic part of every driver is the DBC's (drivers.devices classes on the
+generated codecs); a CiA profile driver adds its EDS and the SDO settings that
+bring-up writes and reads back. A second valve driver is one more entry in
+VALVE_DRIVERS (any class with the `Valve` protocol).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from controllers.types import ValveLayout
+from drivers.bringup import DeviceSpec, SdoSetting
+from drivers.devices import Encoder, PositionSensor, PressureSensor, PressureSensors, Valve, ValveAmplifier
+from drivers.eds import RPDO1_COMM, TPDO1_COMM, eds_path, load_od
+from drivers.protocol import CanProtocol
+from rig.config import ConfigError, RigConfig
+
+VALVE_ROLES = ("valve_a", "valve_b")
+TPDO_MESSAGE = {"encoder": "Encoder_Position", "pressures": "Pressures",
+                "valve_a": "ValveA_Status", "valve_b": "ValveB_Status"}
+RPDO_EVENT_DRIVEN = 255     # 0x1400:02: a setpoint is applied when it arrives
+
+POSITION_DRIVERS: dict[str, Callable[..., PositionSensor]] = {"cia406": Encoder, "dbc": Encoder}
+PRESSURE_DRIVERS: dict[str, Callable[..., PressureSensor]] = {"cia404": PressureSensors, "dbc": PressureSensors}
+VALVE_DRIVERS: dict[str, Callable[..., Valve]] = {"cia408": ValveAmplifier, "dbc": ValveAmplifier}
+
+
+@dataclass(frozen=True)
+class RigDevices:
+    """What CanRig is given: the devices of the cycle and what bring-up must set on each."""
+
+    encoder: PositionSensor
+    pressures: PressureSensor
+    valves: tuple[Valve, ...]
+    specs: tuple[DeviceSpec, ...]
+    notes: tuple[str, ...] = ()      # one warning line each (devices without SDO)
+
+    @property
+    def sdo_specs(self) -> tuple[DeviceSpec, ...]:
+        return tuple(spec for spec in self.specs if spec.od is not None)
+
+
+def device_roles(layout: ValveLayout) -> tuple[str, ...]:
+    return ("encoder", "pressures", *VALVE_ROLES[: layout.valve_count])
+
+
+def can_devices(config: RigConfig, protocol: CanProtocol) -> RigDevices:
+    layout = ValveLayout(config.plant.valve.layout)
+    roles = device_roles(layout)
+    specs = tuple(device_spec(config, protocol, role) for role in roles)
+    drivers = {spec.role: spec.driver for spec in specs}
+    resolution = protocol.encoder_resolution_m
+    encoder = POSITION_DRIVERS[drivers["encoder"]](
+        protocol, resolution_m=resolution, zero_offset_m=config.calibration.encoder_zero_counts * resolution)
+    pressures = PRESSURE_DRIVERS[drivers["pressures"]](protocol)
+    valves = tuple(VALVE_DRIVERS[drivers[role]](protocol, None, i) for i, role in enumerate(roles[2:]))
+    without = [spec.label for spec in specs if spec.od is None]
+    notes = (f"devices without SDO (driver dbc): {', '.join(without)}: their heartbeat times, RPDO deadline "
+             f"and transmission types are neither set nor checked",) if without else ()
+    return RigDevices(encoder, pressures, valves, specs, notes)
+
+
+def device_spec(config: RigConfig, protocol: CanProtocol, role: str) -> DeviceSpec:
+    device = getattr(config.devices, role)
+    node_id = getattr(protocol.node_ids, role)
+    if device.driver == "dbc":
+        if not config.devices.allow_without_sdo:
+            raise ConfigError(f"devices.{role}.driver: dbc devices get no SDO bring-up; "
+                              f"set devices.allow_without_sdo: true to run them anyway")
+        return DeviceSpec(role, node_id, "dbc", None)
+    try:
+        od = load_od(eds_path(role, device.eds), node_id)
+    except ValueError as exc:
+        raise ConfigError(f"devices.{role}.eds: {exc}") from None
+    return DeviceSpec(role, node_id, device.driver, od, sdo_settings(config, protocol, role))
+
+
+def sdo_settings(config: RigConfig, protocol: CanProtocol, role: str) -> tuple[SdoSetting, ...]:
+    """What bring-up writes (and reads back) on one device."""
+    settings = [
+        SdoSetting(0x1017, 0, _ms(config.can.heartbeat_period_s, "can.heartbeat_period_s")),
+        SdoSetting(TPDO1_COMM, 2, protocol.sync_divider(TPDO_MESSAGE[role]) or 1),
+    ]
+    if role in VALVE_ROLES:
+        devices = config.devices
+        deadline_ms = _ms(devices.rpdo_deadline_s, "devices.rpdo_deadline_s")
+        if devices.rpdo_deadline_s < 2 * config.loop.period_s:
+            raise ConfigError(f"devices.rpdo_deadline_s: {devices.rpdo_deadline_s:g} s is under two loop periods "
+                              f"({2 * config.loop.period_s:g} s): every late cycle would send the valve safe")
+        consumer_ms = _ms(devices.consumer_heartbeat_s, "devices.consumer_heartbeat_s")
+        if devices.consumer_heartbeat_s <= config.can.heartbeat_period_s:
+            raise ConfigError(f"devices.consumer_heartbeat_s: {devices.consumer_heartbeat_s:g} s must exceed the "
+                              f"rig's heartbeat period (can.heartbeat_period_s = {config.can.heartbeat_period_s:g} s)")
+        settings += [
+            SdoSetting(0x1016, 1, (protocol.node_ids.rig << 16) | consumer_ms),
+            SdoSetting(RPDO1_COMM, 2, RPDO_EVENT_DRIVEN),
+            SdoSetting(RPDO1_COMM, 5, deadline_ms),
+        ]
+    return tuple(settings)
+
+
+def _ms(seconds: float, key: str) -> int:
+    ms = round(seconds * 1000)
+    if not 1 <= ms <= 0xFFFF:
+        raise ConfigError(f"{key}: {seconds:g} s is not 1..65535 ms, what the CANopen object holds")
+    return ms
