@@ -22,6 +22,7 @@ VALVE_ROLES = ("valve_a", "valve_b")
 TPDO_MESSAGE = {"encoder": "Encoder_Position", "pressures": "Pressures",
                 "valve_a": "ValveA_Status", "valve_b": "ValveB_Status"}
 RPDO_EVENT_DRIVEN = 255     # 0x1400:02: a setpoint is applied when it arrives
+DEFAULT_DEADLINE_PERIODS = 10
 
 POSITION_DRIVERS: dict[str, Callable[..., PositionSensor]] = {"cia406": Encoder, "dbc": Encoder}
 PRESSURE_DRIVERS: dict[str, Callable[..., PressureSensor]] = {"cia404": PressureSensors, "dbc": PressureSensors}
@@ -86,9 +87,10 @@ def sdo_settings(config: RigConfig, protocol: CanProtocol, role: str) -> tuple[S
     ]
     if role in VALVE_ROLES:
         devices = config.devices
-        deadline_ms = _ms(devices.rpdo_deadline_s, "devices.rpdo_deadline_s")
-        if devices.rpdo_deadline_s < 2 * config.loop.period_s:
-            raise ConfigError(f"devices.rpdo_deadline_s: {devices.rpdo_deadline_s:g} s is under two loop periods "
+        deadline_s = rpdo_deadline_s(config)
+        deadline_ms = _ms(deadline_s, "devices.rpdo_deadline_s")
+        if deadline_s < 2 * config.loop.period_s:
+            raise ConfigError(f"devices.rpdo_deadline_s: {deadline_s:g} s is under two loop periods "
                               f"({2 * config.loop.period_s:g} s): every late cycle would send the valve safe")
         consumer_ms = _ms(devices.consumer_heartbeat_s, "devices.consumer_heartbeat_s")
         if devices.consumer_heartbeat_s <= config.can.heartbeat_period_s:
@@ -100,6 +102,12 @@ def sdo_settings(config: RigConfig, protocol: CanProtocol, role: str) -> tuple[S
             SdoSetting(RPDO1_COMM, 5, deadline_ms),
         ]
     return tuple(settings)
+
+
+def rpdo_deadline_s(config: RigConfig) -> float:
+    """The valves' RPDO deadline: the config's, or 10 loop periods (10 ms at 1 kHz)."""
+    given = config.devices.rpdo_deadline_s
+    return given if given is not None else DEFAULT_DEADLINE_PERIODS * config.loop.period_s
 
 
 def _ms(seconds: float, key: str) -> int:

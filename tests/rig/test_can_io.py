@@ -24,7 +24,7 @@ from logs.sink import MemorySink
 from rig import build
 from rig.can_io import CanRig
 from rig.clock import WallClock
-from rig.config import RigConfig, load_config
+from rig.config import ConfigError, RigConfig, load_config
 from rig.emulate import build_node, node_params, open_port
 from rig.loop import StopRequest
 from rig.rig_io import RigIOError
@@ -118,7 +118,9 @@ def test_configure_finds_the_devices_and_each_sync_is_answered(rig: CanRig) -> N
     samples = [cycle(rig) for _ in range(20)]
     answered = [s for s in samples if s.fresh_position and s.fresh_pressure]
     assert len(answered) >= 15
-    assert answered[-1].position_m == pytest.approx(-0.5, abs=1e-3)     # where the emulated piston rests
+    # Near where the emulated piston rests: once armed it drifts on the initial pressure imbalance (~1.5 mm
+    # in 35 ms), so how near depends on how fast this loaded machine runs the 20 cycles.
+    assert answered[-1].position_m == pytest.approx(-0.5, abs=1e-2)
     assert rig.fault(time.perf_counter()) is None
 
 
@@ -208,3 +210,65 @@ def test_reset_faults_clears_a_latched_estop_at_the_valve(rig: CanRig, bystander
     rig.arm(0.0)
     cycle(rig, 3)
     assert all(v.safe_reason is None and v.enabled for v in emulator.node.valves)
+
+
+# -- SDO bring-up ------------------------------------------------------------------------------------------
+def test_configure_sets_every_device_over_sdo_and_reads_it_back(rig: CanRig, emulator: Emulator) -> None:
+    valve = emulator.node.valves[0]
+    assert valve.deadline_s == pytest.approx(0.5) and valve.consumer.timeout_s == pytest.approx(0.3)
+    assert valve.consumer.node_id == 0x01 and valve.schedule.every == 10
+    assert all(d.heartbeat.period_s == pytest.approx(0.1) for d in emulator.node.devices.values())
+    assert rig.bringup is not None and set(rig.bringup.identities) == {"encoder", "pressures", "valve_a"}
+    assert rig.bringup.identities["valve_a"].device_type == 0x198
+
+
+def bring_up_error(config: RigConfig) -> str:
+    rig = build.can_rig(config)
+    rig.settings = replace(rig.settings, boot_timeout_s=0.5)
+    try:
+        with pytest.raises(RigIOError) as error:
+            rig.configure(time.perf_counter())
+    finally:
+        rig.close()
+    assert "\n" not in str(error.value)
+    return str(error.value)
+
+
+def test_a_device_that_reads_back_another_value_stops_bring_up_naming_node_object_value() -> None:
+    config = virtual_config()
+    emulator = Emulator(config)
+    try:
+        emulator.node.valves[0].dictionary.on_read(0x1400, 5, lambda: 0)   # a device that ignores the write
+        message = bring_up_error(config)
+    finally:
+        emulator.stop()
+    assert "valve_a (node 0x30): 0x1400:05 Event timer (deadline) reads 0 after writing 500" in message
+
+
+def test_a_device_of_another_type_stops_bring_up() -> None:
+    config = virtual_config("emulator.device_types={pressures: 0x00000198}")
+    emulator = Emulator(config)
+    try:
+        message = bring_up_error(config)
+    finally:
+        emulator.stop()
+    assert "pressures (node 0x20): 0x1000 device type is 0x00000198, its EDS (cia404) says 0x00010194" in message
+
+
+def test_dbc_devices_need_the_explicit_switch_and_run_without_sdo_with_a_warning() -> None:
+    with pytest.raises(ConfigError, match="devices.encoder.driver: dbc devices get no SDO bring-up"):
+        build.can_rig(virtual_config("devices.encoder.driver=dbc"))
+    config = virtual_config("devices.encoder.driver=dbc", "devices.allow_without_sdo=true")
+    emulator = Emulator(config)          # the emulated encoder has no SDO server either
+    rig = build.can_rig(config)
+    try:
+        assert emulator.node.devices["encoder"].sdo is None
+        assert rig.notes and "encoder (node 0x10)" in rig.notes[0] and "neither set nor checked" in rig.notes[0]
+        rig.configure(time.perf_counter())
+        rig.arm(time.perf_counter())
+        assert cycle(rig, 5).fresh_position
+        assert set(rig.bringup.identities) == {"pressures", "valve_a"}
+    finally:
+        rig.make_safe()
+        rig.close()
+        emulator.stop()
