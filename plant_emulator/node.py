@@ -72,6 +72,7 @@ class NodeParams:
     rig_heartbeat_timeout_s: float = 0.3  # the valves' consumer heartbeat time for the rig (0x1016)
     rpdo_deadline_s: float = 0.0          # the valves' RPDO deadline at power-on (0x1400:05; 0 off, the rig sets it)
     idle_step_s: float = 1.0e-3           # real time: longest gap between model advances
+    stale_sync_periods: float = STALE_SYNC_PERIODS   # real time: a SYNC queued longer is not answered (0: all are)
     start_operational: bool = False       # False: CANopen boot (pre-operational until NMT start)
     faults: FaultParams = field(default_factory=FaultParams)
     eds: Mapping[str, str] = field(default_factory=dict)          # role -> EDS file (default: drivers/)
@@ -316,7 +317,8 @@ class EmulatorNode:
         if not answering:
             self.stats.syncs_ignored += 1
             return
-        if not self.params.lockstep and _queued_s(msg) > STALE_SYNC_PERIODS * self.params.period_s:
+        stale = self.params.stale_sync_periods
+        if stale and not self.params.lockstep and _queued_s(msg) > stale * self.params.period_s:
             # Held up (a stalled CPU) while SYNCs queued: answering each in turn would keep every
             # answer behind, and the rig takes an answer at most one cycle late. Answer the newest.
             self.stats.syncs_stale += 1

@@ -110,6 +110,9 @@ def make_setup(layout: ValveLayout = ValveLayout.FIVE_PORT, initial: PlantState 
     protocol = CanProtocol()
     clock = FakeClock()
     plant = Plant(PlantParams(cylinder=CylinderParams(layout=layout)), initial)
+    # The stale-SYNC rule compares receive timestamps with the wall clock, which a loaded machine moves
+    # by milliseconds between two steps of this fake clock: off here, on where a test asks for it.
+    node_kwargs.setdefault("stale_sync_periods", 0.0)
     params = NodeParams(layout=layout, **node_kwargs)
     node = EmulatorNode(params, plant, SensorModel(sensors or SensorParams()),
                         BusPort(node_bus, own_ids=protocol.device_tx_ids(layout)), clock=clock)
@@ -228,7 +231,7 @@ def test_sync_answers_every_sensor_frame_with_its_counter(setup) -> None:
 @pytest.mark.parametrize("lockstep", [False, True])
 def test_a_sync_queued_beyond_two_periods_is_not_answered_in_real_time(setup, lockstep: bool) -> None:
     """After a stall the node answers the newest SYNC, not the backlog (lockstep answers every one)."""
-    s = started(setup(lockstep=lockstep))
+    s = started(setup(lockstep=lockstep, stale_sync_periods=2.0))
     protocol = s.rig.protocol
 
     def sync(counter: int, queued_s: float) -> can.Message:
