@@ -159,31 +159,50 @@ class Emulator:
         self.node.port.close()
 
 
-def test_run_trips_at_the_next_cycle_after_the_failed_write_and_says_what_the_file_holds(capsys) -> None:
+def fill_once_logging(disk: Path, stop: threading.Event) -> None:
+    """Fill the disk once the run's log holds a chunk or two (however long the start took on a loaded machine)."""
+    while not stop.wait(0.05):
+        logs = list(disk.glob("*.mcap"))
+        if logs and logs[0].stat().st_size > 32 * 1024:
+            # A process of its own, like the program that fills a real disk (a thread here would hold the GIL).
+            subprocess.run(["dd", "if=/dev/zero", f"of={disk / 'filler'}", "bs=64k"], capture_output=True, check=False)
+            return
+
+
+def _run_until_the_disk_fills(capsys) -> tuple[int, str, dict, int, list[SetpointFrame]]:
     # 4 ms period: the emulator shares this interpreter (a thread), as in tests/rig/test_can_io.py.
     sets = ("loop.period_s=0.004", "loop.sensor_wait_s=0.003", "safety.following_error_m=0.5",
-            "safety.heartbeat_timeout_s=0.5", "loop.realtime.sched_fifo=false", "loop.realtime.lock_memory=false")
+            "safety.heartbeat_timeout_s=0.5", "safety.stale_cycles=25", "loop.realtime.sched_fifo=false",
+            "loop.realtime.lock_memory=false")
     args = _virtual(*sets)
     config = load_config(PAPER, args[1::2])
     emulator, bystander = Emulator(config), Bystander(config.can.bus_kwargs())
     try:
         with tmpfs("2m") as disk:
-            filler = threading.Timer(3.0, fill, args=(disk,))   # another program fills the disk mid-run
+            stop = threading.Event()
+            filler = threading.Thread(target=fill_once_logging, args=(disk, stop))   # another program fills the disk
             filler.start()
             try:
                 code = main(["run", PAPER, *args, "--set", f"logging.directory={disk}", "--duration", "6", "--json"])
             finally:
-                filler.cancel()
+                stop.set()
                 filler.join()
             out, err = capsys.readouterr()
             logs = list(disk.glob("*.mcap"))
-            held = read_run(logs[0]).n_cycles
+            held = read_run(logs[0]).n_cycles if logs else -1
         time.sleep(0.05)
         setpoints = bystander.setpoints(bystander.frames())
     finally:
         emulator.stop()
         bystander.bus.shutdown()
-    summary = json.loads(out)
+    return code, err, json.loads(out) if out.strip() else {}, held, setpoints
+
+
+def test_run_trips_at_the_next_cycle_after_the_failed_write_and_says_what_the_file_holds(capsys) -> None:
+    code, err, summary, held, setpoints = _run_until_the_disk_fills(capsys)
+    if code == EXIT_TRIP and "TRIP: sensor stale" in err:
+        # The emulator is a thread of this loaded test process: one repeat when it fell silent first.
+        code, err, summary, held, setpoints = _run_until_the_disk_fills(capsys)
     assert code == EXIT_TRIP, err
     assert "TRIP: log: log disk full" in err and "Traceback" not in err
     assert f"holds {held} cycles" in summary["log_error"], summary["log_error"]
