@@ -60,7 +60,8 @@ def _detrended_std(y: np.ndarray) -> float:
         return math.nan
     t = np.arange(y.size, dtype=float)
     slope, intercept = np.polyfit(t, y, 1)
-    return float(np.std(y - (slope * t + intercept), ddof=2))
+    std = float(np.std(y - (slope * t + intercept), ddof=2))
+    return std if std > 1e-9 * max(1.0, float(np.max(np.abs(y)))) else 0.0   # a constant reads 0, not rounding noise
 
 
 def rate_threshold(pressure_std_pa: float, samples: int, period_s: float, sigmas: float = 6.0) -> float:
