@@ -51,12 +51,15 @@ class Command:
     correction: the multiplier (1 + kappa a_er e1 / x1max) applied to the law's output;
     requested_m: the law's output before saturation (None: nothing was clipped, it is spool_m).
     The loop logs the requested command next to the one sent, so saturation shows in the log.
+    finished: the controller has what it came for (a commissioning motion): the loop ends the
+    run after this cycle, as if the trajectory had ended.
     """
 
     spool_m: tuple[float, ...]
     breakaway: bool = False
     correction: float = 1.0
     requested_m: tuple[float, ...] | None = None
+    finished: bool = False
 
     @property
     def requested_spool_m(self) -> tuple[float, ...]:

@@ -108,6 +108,7 @@ class RigLoop:
         self.state = LoopState.CONFIGURE
         self._t0 = 0.0
         self._overruns = 0
+        self._finished = False            # the last Command said the controller is done
         self._sensor_wait_s = 0.0
 
     # ------------------------------------------------------------------ public
@@ -138,7 +139,7 @@ class RigLoop:
         if trip is not None:
             self._set_state(LoopState.FAULT, trip, kind="trip", level=EventLevel.ERROR)
         else:
-            done = "motion complete" if getattr(self.controller, "finished", False) else "trajectory complete"
+            done = "motion complete" if self._finished else "trajectory complete"
             self._set_state(LoopState.STOP, done)
         return LoopResult(
             records=self.records, events=self.events, trip=trip, final_state=self.state,
@@ -262,7 +263,7 @@ class RigLoop:
                 trip = f"{consecutive_overruns} consecutive overruns (loop.overrun_trip_after = {settings.overrun_trip_after})"
             if trip is not None:
                 return trip, first_cycle + k + 1, start + (k + 1) * period
-            if state is LoopState.RUN and getattr(self.controller, "finished", False):
+            if state is LoopState.RUN and self._finished:
                 # a commissioning motion that has what it came for ends the run early
                 return None, first_cycle + k + 1, start + (k + 1) * period
             k += 1
@@ -282,6 +283,7 @@ class RigLoop:
         state = self.estimation.estimate(deadline - self._t0, sample)            # 3
         reference = trajectory.sample(t)
         command = self.controller.update(t, state, reference)                     # 4
+        self._finished = command.finished
         control_s = perf() - estimating
         trip = (
             self.stop.reason

@@ -4,7 +4,7 @@ Each motion is both the loop's controller and its trajectory: `sample(t)` return
 the reference it is following (for open-loop spool scripts, the measured position,
 so the following-error check has nothing to say while the soft limits, staleness
 and pressure checks of `rig run` stay on). A motion sets `finished` when it has
-what it came for; the loop then stops (RigLoop honours `controller.finished`) and
+what it came for; its Command says so (`Command.finished`), the loop then stops and
 the valve goes to its safe position as after any run. `outcome` says why a motion
 gave up ("reversed", "travel", ...); None means it ended as planned.
 
@@ -65,8 +65,8 @@ class Motion:
         else:
             u = self.spool(t, state)
         if self.layout is ValveLayout.FIVE_PORT:
-            return Command((u,))
-        return Command((u, -u))
+            return Command((u,), finished=self.finished)
+        return Command((u, -u), finished=self.finished)
 
     def spool(self, t: float, state: State) -> float:
         raise NotImplementedError
