@@ -12,6 +12,14 @@ the time from sending SYNC to receiving the cycle's last sensor frame
 (encoder and pressures), and reads the emulator's CPU time from
 /proc/<pid>/stat (utime + stime) over the run. Lockstep: the client sends the
 next SYNC as soon as the previous answers and setpoint are through.
+
+The emulator asks for SCHED_FIFO on its CPU by itself (`rig emulate` does by
+default); the client gets SCHED_FIFO 50 on the other CPU (chrt/taskset, as the
+rig's loop would), unless --no-rt. Both receive only the ids they listen to.
+
+Foreign traffic (--foreign, on by default): a third process sends random
+standard frames of ids nobody here uses, at 1k-8k frames/s, while the client
+runs 1 kHz; the table gives the share of SYNCs answered within 0.8 ms.
 """
 
 from __future__ import annotations
@@ -37,7 +45,9 @@ period = 1e-3
 
 
 protocol = CanProtocol()
-port = BusPort(open_bus(settings), own_ids=protocol.rig_tx_ids(ValveLayout.FIVE_PORT))
+layout = ValveLayout.FIVE_PORT
+port = BusPort(open_bus(settings), own_ids=protocol.rig_tx_ids(layout),
+               accept_ids=protocol.device_tx_ids(layout) | {protocol.ids.estop})
 router = FrameRouter(protocol, port.health)
 encoder, pressures, valve = Encoder(protocol), PressureSensors(protocol), ValveAmplifier(protocol, port, 0)
 router.attach(encoder, pressures, valve)
@@ -60,7 +70,7 @@ nmt.start()
 warm_end = time.monotonic() + 1.0
 while time.monotonic() < warm_end:
     beat.tick(); router.receive_until(port, time.monotonic() + 0.02)
-out = {"idle_cpu": idle_cpu(2.0)}
+out = {"idle_cpu": idle_cpu(2.0) if sys.argv[5] == "1" else float("nan")}
 latencies, missed, cycles = [], 0, 0
 c0, t0 = cpu_s(), time.perf_counter()
 end = t0 + seconds
@@ -94,33 +104,92 @@ port.close()
 print(json.dumps(out), flush=True)
 """
 
+# Random standard frames of ids the rig's nodes do not use, at a rate, until killed.
+FOREIGN = r"""
+import json, random, sys, time
+import can
+from controllers.types import ValveLayout
+from drivers import CanProtocol, open_bus
+settings, rate = json.loads(sys.argv[1]), float(sys.argv[2])
+protocol = CanProtocol()
+layout = ValveLayout.FIVE_PORT
+used = protocol.rig_tx_ids(layout) | protocol.device_tx_ids(layout) | {protocol.ids.estop}
+used |= {0x580 + n for n in (0x10, 0x20, 0x30)} | {0x600 + n for n in (0x10, 0x20, 0x30)}
+ids = [i for i in range(0x800) if i not in used]
+rng = random.Random(7)
+bus = open_bus(settings)
+frames = [can.Message(arbitration_id=rng.choice(ids), data=bytes(rng.randrange(256) for _ in range(rng.randrange(9))),
+                      is_extended_id=False) for _ in range(4096)]
+per_ms, k, sent = rate / 1000.0, 0, 0.0
+next_t = time.perf_counter()
+while True:
+    sent += per_ms
+    while sent >= 1.0:
+        bus.send(frames[k % len(frames)]); k += 1; sent -= 1.0
+    next_t += 1e-3
+    pause = next_t - time.perf_counter()
+    if pause > 0:
+        time.sleep(pause)
+"""
+FOREIGN_RATES = (0, 1000, 2000, 3000, 5000, 8000)
+
 
 def percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))] if ordered else float("nan")
 
 
-def run_case(popen, run, config: str, settings: dict, seconds: float, lockstep: bool) -> dict:
+def run_case(popen, run, config: str, settings: dict, seconds: float, lockstep: bool, rt: bool = True,
+             foreign_rate: float = 0.0, idle: bool = True) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     python = str(ROOT / ".venv" / "bin" / "python")
     argv = [python, "-m", "rig.cli", "emulate", config, "--duration", str(seconds + 60)]
     if lockstep:
         argv.append("--lockstep")
+    if not rt:
+        argv += ["--set", "loop.realtime.enabled=false"]
+    client_prefix = ["chrt", "-f", "50", "taskset", "-c", str((os.cpu_count() or 1) - 1)] if rt and not lockstep else []
     emulator = popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    noise = None
     try:
         ready = emulator.stdout.readline()
         if not ready.startswith("emulator ready"):
             raise SystemExit(f"emulator did not start: {ready!r} {emulator.stderr.read()}")
-        client = run([python, "-c", CLIENT, json.dumps(settings), str(seconds), "1" if lockstep else "0",
-                      str(emulator.pid)], timeout=seconds + 120, env=env, cwd=ROOT, capture_output=True, text=True)
+        if foreign_rate:
+            noise = popen([python, "-c", FOREIGN, json.dumps(settings), str(foreign_rate)], env=env, cwd=ROOT,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        client = run([*client_prefix, python, "-c", CLIENT, json.dumps(settings), str(seconds), "1" if lockstep else "0",
+                      str(emulator.pid), "1" if idle else "0"], timeout=seconds + 120, env=env, cwd=ROOT,
+                     capture_output=True, text=True)
         if client.returncode != 0:
             raise SystemExit(f"client failed: {client.stderr.strip()}")
         result = json.loads(client.stdout.strip().splitlines()[-1])
     finally:
+        if noise is not None:
+            noise.terminate()
+            noise.wait(10)
         emulator.terminate()
         out, _ = emulator.communicate(timeout=30)
     result["summary"] = out.strip().splitlines()[-1] if out.strip() else ""
+    result["ready"] = ready.strip()
     return result
+
+
+def foreign_curve(popen, run, config: str, settings: dict, seconds: float, rt: bool) -> list[tuple[int, dict]]:
+    return [(rate, run_case(popen, run, config, settings, seconds, lockstep=False, rt=rt, foreign_rate=rate,
+                            idle=False)) for rate in FOREIGN_RATES]
+
+
+def print_foreign(curve: list[tuple[int, dict]]) -> None:
+    print(f"\n{'foreign frames/s (random ids, DLC 0-8)':<40}{'SYNCs':>7}{'answered':>10}{'p50 us':>9}{'p99 us':>9}"
+          f"{'goal':>12}")
+    for rate, r in curve:
+        lat = [x * 1e6 for x in r["latencies"]]
+        share = len(lat) / max(1, r["cycles"])
+        goal = ">= 99 %" if rate == 3000 else ""
+        print(f"{rate:<40d}{r['cycles']:>7d}{share * 100:>9.1f}%{percentile(lat, 0.5):>9.0f}{percentile(lat, 0.99):>9.0f}"
+              f"{goal:>12}")
+    print(f"emulator at 8k/s: {curve[-1][1]['summary']}")
 
 
 def print_tables(transport: str, realtime: dict, lockstep: dict) -> None:
@@ -132,7 +201,7 @@ def print_tables(transport: str, realtime: dict, lockstep: dict) -> None:
     print(f"{'cycles sent / answered within 0.8 ms':<44}{realtime['cycles']:>6d} / {len(lat):<5d}{'':>10}")
     print(f"{'SYNC -> last sensor frame, median':<44}{percentile(lat, 0.5):>9.0f} us{'< 1000':>10}")
     print(f"{'SYNC -> last sensor frame, p90':<44}{percentile(lat, 0.9):>9.0f} us")
-    print(f"{'SYNC -> last sensor frame, p99':<44}{percentile(lat, 0.99):>9.0f} us")
+    print(f"{'SYNC -> last sensor frame, p99':<44}{percentile(lat, 0.99):>9.0f} us{'<= 200':>10}")
     print(f"{'bad frames seen by the client':<44}{realtime['bad']:>12d}")
     speed = lockstep["cycles"] / lockstep["wall_s"]
     llat = [x * 1e6 for x in lockstep["latencies"]]
@@ -143,13 +212,19 @@ def print_tables(transport: str, realtime: dict, lockstep: dict) -> None:
     print(f"{'SYNC -> last sensor frame, median':<44}{percentile(llat, 0.5):>9.0f} us")
     print(f"{'missed cycles (no answer in 50 ms)':<44}{lockstep['missed']:>12d}")
     print(f"\nemulator real time: {realtime['summary']}\nemulator lockstep: {lockstep['summary']}")
+    print(f"{realtime['ready']}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--transport", choices=["udp", "vcan"], default="udp")
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each measured run")
+    parser.add_argument("--no-rt", action="store_true", help="emulator and client at normal priority")
+    parser.add_argument("--no-foreign", action="store_true", help="skip the foreign-traffic curve")
+    parser.add_argument("--foreign-seconds", type=float, default=4.0, help="length of each foreign-traffic run")
     args = parser.parse_args()
+    rt = not args.no_rt
+    curve = None
     with ExitStack() as stack:
         if args.transport == "udp":
             ns = stack.enter_context(network_namespace("hilbench"))
@@ -160,9 +235,13 @@ def main() -> None:
                 raise SystemExit("no vcan0 here: run inside ../shared/tools/uml-vcan/run")
             popen, run = subprocess.Popen, subprocess.run
             config, settings = "configs/emulator-vcan.yaml", {"interface": "socketcan", "channel": "vcan0"}
-        realtime = run_case(popen, run, config, settings, args.seconds, lockstep=False)
-        lockstep = run_case(popen, run, config, settings, min(args.seconds, 5.0), lockstep=True)
+        realtime = run_case(popen, run, config, settings, args.seconds, lockstep=False, rt=rt)
+        lockstep = run_case(popen, run, config, settings, min(args.seconds, 5.0), lockstep=True, rt=rt)
+        if not args.no_foreign:
+            curve = foreign_curve(popen, run, config, settings, args.foreign_seconds, rt)
     print_tables(args.transport, realtime, lockstep)
+    if curve is not None:
+        print_foreign(curve)
 
 
 if __name__ == "__main__":
