@@ -37,7 +37,7 @@ from controllers.types import ValveLayout
 from drivers.bus import BusPort
 from drivers.device_side import DeviceSide
 from drivers.eds import eds_path, load_od
-from drivers.protocol import SYNC_COUNTER_MAX, CanProtocol, NodeIds
+from drivers.protocol import SYNC_COUNTER_MAX, CanProtocol, NmtState, NodeIds
 from plant_emulator.faults import FaultInjector, FaultParams
 from plant_emulator.node_devices import (
     DeviceSettings,
@@ -55,6 +55,7 @@ from plant_emulator.sensors import SensorModel, SensorReadings
 
 Clock = Callable[[], float]
 
+OPERATIONAL = NmtState.OPERATIONAL
 STALE_SYNC_PERIODS = 2.0             # real time: a SYNC queued longer than this is not answered
 VALVE_ROLES = ("valve_a", "valve_b")
 ROLES = ("encoder", "pressures", *VALVE_ROLES)
@@ -133,6 +134,7 @@ class EmulatorNode:
         self.faults = FaultInjector(params.faults)
         self.time = ModelTime(plant, params.period_s, params.lockstep)
         self.devices: dict[str, EmulatedDevice] = {role: self._make_device(role) for role in params.roles()}
+        self._device_tuple = tuple(self.devices.values())
         self.valves: list[ValveDevice] = [d for d in self.devices.values() if isinstance(d, ValveDevice)]
         encoder, pressures = self.devices.get("encoder"), self.devices.get("pressures")
         self.encoder = encoder if isinstance(encoder, EncoderDevice) else None
@@ -313,8 +315,11 @@ class EmulatorNode:
         if data and not 1 <= counter <= SYNC_COUNTER_MAX:
             self.health.out_of_range += 1     # CiA 301: a SYNC counter runs 1..240
             return
-        answering = [d for d in self.devices.values() if d.nmt.operational]
-        if not answering:
+        devices = self._device_tuple
+        for device in devices:
+            if device.nmt.state is OPERATIONAL:
+                break
+        else:
             self.stats.syncs_ignored += 1
             return
         stale = self.params.stale_sync_periods
@@ -329,8 +334,8 @@ class EmulatorNode:
         else:
             self._sample_for_sync(self._now_s)
         self.stats.syncs_served += 1
-        for device in answering:
-            if device.schedule.due(counter):
+        for device in devices:   # no allocation of ours from here to the sends
+            if device.nmt.state is OPERATIONAL and device.schedule.due(counter):
                 device.last_counter = counter
                 self._emit(device.tpdo.stamp(counter))
         self._last_sync_t_s = self.plant.t_s

@@ -22,7 +22,6 @@ VALVE_ROLES = ("valve_a", "valve_b")
 TPDO_MESSAGE = {"encoder": "Encoder_Position", "pressures": "Pressures",
                 "valve_a": "ValveA_Status", "valve_b": "ValveB_Status"}
 RPDO_EVENT_DRIVEN = 255     # 0x1400:02: a setpoint is applied when it arrives
-DEFAULT_DEADLINE_PERIODS = 10
 
 POSITION_DRIVERS: dict[str, Callable[..., PositionSensor]] = {"cia406": Encoder, "dbc": Encoder}
 PRESSURE_DRIVERS: dict[str, Callable[..., PressureSensor]] = {"cia404": PressureSensors, "dbc": PressureSensors}
@@ -105,9 +104,11 @@ def sdo_settings(config: RigConfig, protocol: CanProtocol, role: str) -> tuple[S
 
 
 def rpdo_deadline_s(config: RigConfig) -> float:
-    """The valves' RPDO deadline: the config's, or 10 loop periods (10 ms at 1 kHz)."""
+    """The valves' RPDO deadline: the config's, or as many loop periods as the rig's own staleness trip
+    (safety.stale_cycles: 10 ms at 1 kHz by default), so a valve tolerates the loop's pauses as long
+    as the loop tolerates the sensors'."""
     given = config.devices.rpdo_deadline_s
-    return given if given is not None else DEFAULT_DEADLINE_PERIODS * config.loop.period_s
+    return given if given is not None else config.safety.stale_cycles * config.loop.period_s
 
 
 def _ms(seconds: float, key: str) -> int:

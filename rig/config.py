@@ -519,7 +519,7 @@ class Devices(_Section):
     valve_b: Device = Device(driver="cia408")
     allow_without_sdo: bool = False        # true: `dbc` devices (no SDO) are allowed, with a warning
     # valves' RPDO event timer 0x1400:05 and consumer time for the rig 0x1016: ms on the bus.
-    # rpdo_deadline_s null: 10 loop periods (10 ms at 1 kHz), as long as safety.stale_cycles' default
+    # rpdo_deadline_s null: safety.stale_cycles loop periods (10 ms at 1 kHz by default)
     rpdo_deadline_s: float | None = Field(None, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S)
     consumer_heartbeat_s: float = Field(0.3, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S)
     sdo_timeout_s: float = Field(0.3, gt=0, le=10.0)
