@@ -223,6 +223,9 @@ def _write_simulation_log(config, outcome, path) -> str | None:
     from rig.log_target import what_the_log_holds
     from rig.run_log import write_simulation_log
 
+    from rig.run import widened_limit_events
+
+    outcome.result.events[:0] = widened_limit_events(config)
     try:
         write_simulation_log(config, outcome.result, path)
     except (OSError, LogOpenError) as exc:

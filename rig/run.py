@@ -43,6 +43,8 @@ def run(
         if write_log and config.logging.enabled:
             path = log_path_for(config, "run", log_path)
             writer = open_run_log(config, path, "run", in_process=False)
+            for event in widened_limit_events(config):
+                writer.write_event(event)
     except BaseException:
         io.close()   # nothing was armed: the bus was only opened
         raise
@@ -79,6 +81,11 @@ def run(
         if writer is not None and writer.failed:
             summary.update(_log_failure(writer, path, config.loop.period_s))
     return RunOutcome(summary=summary, trip=result.trip, result=result, log_path=path)
+
+
+def widened_limit_events(config: RigConfig) -> list[Event]:
+    """Each safety limit allowed past its ordinary bound, as a warning at the log's start."""
+    return [Event(0.0, EventLevel.WARNING, "safety.widen", line) for line in config.widened_limits()]
 
 
 def _open_bus(io) -> None:

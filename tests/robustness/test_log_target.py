@@ -31,12 +31,15 @@ def test_logging_name_stays_inside_the_directory(tmp_path, capsys) -> None:
     capsys.readouterr()
 
 
-def test_a_widened_safety_limit_is_said_on_every_run(tmp_path, capsys) -> None:
-    code = main(["simulate", PAPER, "--no-log", "--set", "safety.heartbeat_timeout_s=5",
+def test_a_widened_safety_limit_is_said_on_every_run_and_logged(tmp_path, capsys) -> None:
+    log = tmp_path / "widened.mcap"
+    code = main(["simulate", PAPER, "--log", str(log), "--set", "safety.heartbeat_timeout_s=5",
                  "--set", "safety.widen=[heartbeat_timeout_s]"])
     err = capsys.readouterr().err
+    said = "safety.heartbeat_timeout_s = 5.0 is allowed past its ordinary bound by safety.widen"
     assert code == EXIT_OK
-    assert "warning: safety.heartbeat_timeout_s = 5.0 is allowed past its ordinary bound by safety.widen" in err
+    assert f"warning: {said}" in err
+    assert [e.message for e in read_run(log).events if e.kind == "safety.widen"] == [said]
 
 
 def test_the_estimate_is_an_upper_bound_of_a_real_log(tmp_path, capsys) -> None:
