@@ -221,9 +221,8 @@ def _write_simulation_log(config, outcome, path) -> str | None:
     """Write the simulated run's log; on failure say what the file holds (the summary is printed anyway)."""
     from logs.writer import LogOpenError
     from rig.log_target import what_the_log_holds
-    from rig.run_log import write_simulation_log
-
     from rig.run import widened_limit_events
+    from rig.run_log import write_simulation_log
 
     outcome.result.events[:0] = widened_limit_events(config)
     try:
