@@ -150,6 +150,11 @@ class ForceObserver:
     def coulomb_n(self) -> float:
         return self._coulomb
 
+    @property
+    def coulomb_sign(self) -> float:
+        """The sign the Coulomb part takes now: +-1 sliding, 0 stuck (or the lumped model)."""
+        return self._sign
+
     def update(self, t: float, x1: float, x3: float, x4: float) -> tuple[float, float, float, float]:
         force = self._aa * x3 - self._ab * x4
         if force == force:

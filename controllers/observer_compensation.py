@@ -105,6 +105,8 @@ class ObserverCompensation:
 
     def update(self, t: float, state: State, reference: Reference) -> Command:
         x1, v, a, d = self.observer.update(t, state.x1, state.x3, state.x4)
+        d = self._anticipate_reversal(d, v, reference)
+        a = (self._aa * state.x3 - self._ab * state.x4 - self._kf * v - d) * self._inv_m if a == a else a
         estimated = State(x1, v, state.x3, state.x4, a, d)
         mode = self._next_mode(t, state.x1, reference)
         if mode is Mode.HOLD:
@@ -119,6 +121,18 @@ class ObserverCompensation:
         if mode is Mode.BREAKAWAY:
             return Command(command.spool_m, breakaway=True, requested_m=command.requested_m)
         return command
+
+    def _anticipate_reversal(self, d: float, v: float, reference: Reference) -> float:
+        """Slow and the reference reversing: the Coulomb part the law is told about takes the reference's
+        direction now (friction feed-forward), instead of after the piston has stuck and broken away."""
+        coulomb = getattr(self.observer, "coulomb_n", 0.0)
+        sign = getattr(self.observer, "coulomb_sign", 0.0)
+        if coulomb <= 0.0 or sign == 0.0 or abs(reference.theta2) <= self.hold.reference_rest_mps:
+            return d
+        wanted = 1.0 if reference.theta2 > 0.0 else -1.0
+        if wanted == sign or abs(v) > self.observer.params.sliding_velocity_mps:
+            return d
+        return d + 2.0 * wanted * coulomb
 
     def _reference_moves(self, reference: Reference) -> bool:
         h = self.hold
