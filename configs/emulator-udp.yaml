@@ -32,7 +32,7 @@ plant:
 
 controller:
   name: eq16
-  friction_compensation: false
+  friction_compensation: false   # false | paper (Section 6; true) | observer (controller.observer.*)
   poles: [-15, -15, -15]
   kappa: 100
   x1max_m: 0.5
