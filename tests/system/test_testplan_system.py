@@ -53,10 +53,10 @@ def test_paper_plan_passes_against_the_emulator(tmp_path: Path) -> None:
     over vcan0 in .ci/run; here a subset keeps the slow suite's time)."""
     junit = tmp_path / "paper.xml"
     done = rig_test(str(PLANS / "paper.yaml"), "--target", "emulator", "--workers", "2", "--junit", str(junit),
-                    "--out", str(tmp_path / "runs"), "--only", "eq16", "--only", "eq24", "--only", "eq16_fs45*")
+                    "--out", str(tmp_path / "runs"), "--only", "eq16", "--only", "eq16_fs45*")
     assert done.returncode == 0, done.stdout + done.stderr
     xml, cases = junit_cases(junit)
-    assert xml.tests == 5 and xml.failures == 0 and xml.errors == 0 and xml.skipped == 1   # the sim-only row
+    assert xml.tests == 4 and xml.failures == 0 and xml.errors == 0 and xml.skipped == 1   # the sim-only row
     for case in cases:
         if case.is_passed:
             assert logged(case).stat().st_size > 0
