@@ -291,10 +291,12 @@ class EmulatorNode:
             if now >= end:
                 break
             if now >= wake:
-                # Frames that queued while this process was held up come first: a setpoint waiting
-                # in the socket is no missed RPDO deadline, nor a heartbeat the rig failed to send.
-                self.poll()
-                wake = self.service(clock())
+                if now - wake > self.params.idle_step_s:
+                    # Held up: the frames that queued meanwhile come first (a setpoint waiting in the
+                    # socket is no missed RPDO deadline). Not on every wake: a recv costs a system call.
+                    self.poll()
+                    now = clock()
+                wake = self.service(now)
             errors = self.health.receive_errors
             msg = port.recv(max(0.0, min(wake, end) - clock()))
             if msg is not None:
