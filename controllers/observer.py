@@ -160,7 +160,9 @@ class ForceObserver:
         if force == force:
             self._force = force
         measured = x1 == x1
-        if self._t is None or (measured and t - self._t_measured > self._max_gap_s):
+        # A gap, or a clock that went back (a caller that restarted its time without reset()):
+        # restart, rather than correct without predicting and adapt with a negative dt.
+        if self._t is None or t < self._t or (measured and t - self._t_measured > self._max_gap_s):
             return self._start(t, x1, measured)
         dt = t - self._t
         if dt > 0.0:

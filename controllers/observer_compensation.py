@@ -178,7 +178,7 @@ class ObserverCompensation:
         h = self.hold
         if x1 != x1:
             return 0.0
-        if self._rest_since is None:
+        if self._rest_since is None or t < self._rest_since:   # first sample, or the clock went back
             # The loop arms with the valve closed and the piston still: the first sample counts as
             # at rest already (a piston that moves leaves rest with its first counts).
             self._rest_since, self._rest_position = t - h.rest_dwell_s, x1

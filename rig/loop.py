@@ -237,7 +237,7 @@ class RigLoop:
                     break
             t = k * period
             started = perf()
-            record, frames, trip = self._cycle(first_cycle + k, t, deadline, lateness, reference)
+            record, frames, trip = self._cycle(first_cycle + k, t, t + t_origin, deadline, lateness, reference)
             if state is not LoopState.RUN:
                 record.t_s += t_origin
                 record.state = int(state)
@@ -269,8 +269,12 @@ class RigLoop:
             k += 1
         return None, first_cycle + k, start + k * period
 
-    def _cycle(self, cycle: int, t: float, deadline: float, lateness: float,
+    def _cycle(self, cycle: int, t: float, t_control: float, deadline: float, lateness: float,
                trajectory: Trajectory) -> tuple[CycleRecord, Sequence[CanFrame], str | None]:
+        """t: the reference's own time (an approach move's, then the trajectory's, each from 0);
+        t_control: the tracking time, which runs on across the approach -> run switch. The
+        controller keeps timed state through the switch (observer, integrators, rest timers):
+        handing it a time that jumps back by the approach's length froze or ran them backwards."""
         io, perf = self.io, time.perf_counter
         triggering = perf()
         io.trigger(cycle, deadline)                                              # 1
@@ -282,7 +286,7 @@ class RigLoop:
         estimating = perf()
         state = self.estimation.estimate(deadline - self._t0, sample)            # 3
         reference = trajectory.sample(t)
-        command = self.controller.update(t, state, reference)                     # 4
+        command = self.controller.update(t_control, state, reference)             # 4
         self._finished = command.finished
         control_s = perf() - estimating
         trip = (

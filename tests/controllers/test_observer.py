@@ -100,3 +100,19 @@ def test_params_are_validated() -> None:
         ForceObserverParams(bandwidth_rad_s=2000.0)
     with pytest.raises(ValueError, match="static_n"):
         ForceObserverParams(static_n=-1.0)
+
+
+def test_a_clock_that_goes_back_restarts_instead_of_adapting_with_a_negative_dt() -> None:
+    """A caller that restarts its time without reset(): the observer starts again at rest where the
+    encoder is, instead of correcting without predicting (and growing Fc^ and r without bound)."""
+    observer = ForceObserver(C, ForceObserverParams(static_n=45.0, coulomb_n=20.0))
+    pa, pb = pressures_for(-20.0)
+    x = 0.0
+    for k in range(1000):                 # sliding in -x, then at rest: Fc^ folded into r
+        x = -0.05 * min(k, 500) * T
+        observer.update(k * T, x, pa, pb)
+    pa, pb = pressures_for(30.0)
+    for k in range(200):                  # the time restarts at 0; the piston slides off in +x
+        _, v, _, d = observer.update(k * T, x + 0.05 * k * T, pa, pb)
+        assert abs(d) <= 60.0 and abs(v) < 0.1   # it slides at 0.05 m/s
+    assert 0.0 <= observer.coulomb_n <= 30.0
