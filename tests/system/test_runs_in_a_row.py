@@ -26,7 +26,8 @@ TRAJECTORY_START_M = -0.5        # the paper's cosine in configs/emulator-udp.ya
 # emulator's or the loop's CPU) trips on staleness or a late heartbeat; it is repeated, at most this often in the sequence, and
 # the repeat approaches from wherever the tripped run stopped.
 STALL_REPEATS = 2
-STALL_SIGNS = ("sensor stale", "late for", "no operational heartbeat")   # silence, not a wrong answer
+STALL_SIGNS = ("sensor stale", "late for", "no operational heartbeat",   # silence, not a wrong answer
+               "error code 0x8250")   # the valve saw no setpoint within its RPDO deadline: the rig was stalled
 
 
 def last_tracked_position(log: Path) -> float:
