@@ -170,6 +170,9 @@ class LogWriter(_WriterBase):
             pass_fds=(read_fd, self._status_fd),
             env=env,
             stdin=subprocess.DEVNULL,
+            # its own process group: a Ctrl-C or killpg aimed at the rig cannot reach the writer while
+            # it is still starting (before it ignores signals); it ends when the rig closes the pipe or dies
+            process_group=0,
         )
         os.close(read_fd)
         self.failed_at_s: float | None = None     # CLOCK_MONOTONIC of the failed write, once known

@@ -69,7 +69,7 @@ def test_signal_to_the_process_group_does_not_lose_the_file(tmp_path, signum):
     path = tmp_path / "interrupted.mcap"
     proc, writer_pid = _start_stub(path)
     time.sleep(0.3)
-    os.killpg(proc.pid, signum)  # reaches the rig and its writer process alike
+    os.killpg(proc.pid, signum)  # reaches the rig; the writer has its own process group (a Ctrl-C during its start-up cannot kill it)
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 0, out
     assert "closed None" in out
