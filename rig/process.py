@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import signal
+import subprocess
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -49,3 +50,14 @@ def claim_realtime(options: cfg.Realtime, role: Role, lockstep: bool = False) ->
 def warm_up_plant(params: PlantParams, initial: PlantState, substep_s: float, period_s: float) -> None:
     """One throwaway step of a throwaway plant: the compiled integrator is loaded from here on."""
     Plant(params, initial, substep_s=substep_s).advance(period_s, (0.0,) * params.valve_count)
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> tuple[str, str]:
+    """SIGTERM a child (a `rig emulate` or `rig run`) and collect its output; SIGKILL if it hangs."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        return proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate(timeout=5)

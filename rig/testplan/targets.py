@@ -29,6 +29,7 @@ import numpy as np
 
 from rig.config import ConfigError, RigConfig, config_to_yaml, load_config
 from rig.netns import UDP_CHANNEL, NetnsUnavailable, network_namespace
+from rig.process import stop_process
 from rig.testplan.plan import Case, override
 from rig.testplan.verdict import CaseResult
 
@@ -163,7 +164,7 @@ def _emulate_and_run(wrap: Callable[[Sequence[str]], list[str]], config_file: Pa
                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
         ready = _first_line(emulator, timeout_s=120.0)
         if "ready" not in ready:
-            out, err = _stop(emulator)
+            out, err = stop_process(emulator)
             result.error = f"emulator did not get ready: {(ready + out + err).strip()[-800:]}"
             return
     try:
@@ -174,7 +175,7 @@ def _emulate_and_run(wrap: Callable[[Sequence[str]], list[str]], config_file: Pa
         done = None
     finally:
         if emulator is not None:
-            out, err = _stop(emulator)
+            out, err = stop_process(emulator)
             emulator_out = (out + err).strip()
             if emulator.returncode != 0 and result.error is None:
                 result.error = f"emulator exited {emulator.returncode}: {_tail(emulator_out)}"
@@ -213,16 +214,6 @@ def _first_line(proc: subprocess.Popen, timeout_s: float) -> str:
         if not selector.select(timeout_s):
             return ""
     return proc.stdout.readline()
-
-
-def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> tuple[str, str]:
-    if proc.poll() is None:
-        proc.terminate()
-    try:
-        return proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.communicate(timeout=5)
 
 
 def _tail(text: str) -> str:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rig.process import stop_process as stop  # noqa: F401  (the system tests stop their children with it)
 from tests.system.netns import NetNs
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -64,14 +65,6 @@ def wait_for_log_growth(log: Path, timeout_s: float = 30.0) -> None:
     raise TimeoutError(f"{log} not created")
 
 
-def stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> tuple[str, str]:
-    if proc.poll() is None:
-        proc.terminate()
-    try:
-        return proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.communicate(timeout=5)
 
 
 def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
