@@ -133,6 +133,34 @@ while True:
 """
 FOREIGN_RATES = (0, 1000, 2000, 3000, 5000, 8000)
 
+# The transport's own floor: a process that answers each SYNC with the same two TPDOs (the
+# emulator's PreparedFrame, stamped with the SYNC's counter) and does nothing else, on the
+# emulator's CPU and priority. Emulator minus this is what the emulator adds.
+BARE = r"""
+import json, os, sys
+from drivers import CanProtocol, open_bus
+from plant_emulator.node_devices import TPDO_MESSAGES, PreparedFrame
+settings, rt = json.loads(sys.argv[1]), sys.argv[2] == "1"
+if rt:
+    os.sched_setaffinity(0, {0})
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40))
+    os.mlockall(os.MCL_CURRENT | os.MCL_FUTURE) if hasattr(os, "mlockall") else None
+protocol = CanProtocol()
+bus = open_bus(settings)
+encoder, pressures = PreparedFrame(protocol, TPDO_MESSAGES["encoder"]), PreparedFrame(protocol, TPDO_MESSAGES["pressures"])
+encoder.fill(0)
+pressures.fill(3e5, 3e5, 6e5)
+sync_id = protocol.ids.sync
+print("bare responder ready", flush=True)
+while True:
+    msg = bus.recv(1.0)
+    if msg is None or msg.arbitration_id != sync_id or msg.is_extended_id:
+        continue
+    counter = msg.data[0] if msg.data else 0
+    bus.send(encoder.stamp(counter))
+    bus.send(pressures.stamp(counter))
+"""
+
 
 def percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
@@ -140,10 +168,12 @@ def percentile(values: list[float], q: float) -> float:
 
 
 def run_case(popen, run, config: str, settings: dict, seconds: float, lockstep: bool, rt: bool = True,
-             foreign_rate: float = 0.0, idle: bool = True) -> dict:
+             foreign_rate: float = 0.0, idle: bool = True, bare: bool = False) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     python = str(ROOT / ".venv" / "bin" / "python")
     argv = [python, "-m", "rig.cli", "emulate", config, "--duration", str(seconds + 60)]
+    if bare:
+        argv = [python, "-c", BARE, json.dumps(settings), "1" if rt else "0"]
     if lockstep:
         argv.append("--lockstep")
     if not rt:
@@ -153,7 +183,7 @@ def run_case(popen, run, config: str, settings: dict, seconds: float, lockstep: 
     noise = None
     try:
         ready = emulator.stdout.readline()
-        if not ready.startswith("emulator ready"):
+        if not ready.startswith(("emulator ready", "bare responder ready")):
             raise SystemExit(f"emulator did not start: {ready!r} {emulator.stderr.read()}")
         if foreign_rate:
             noise = popen([python, "-c", FOREIGN, json.dumps(settings), str(foreign_rate)], env=env, cwd=ROOT,
@@ -192,7 +222,7 @@ def print_foreign(curve: list[tuple[int, dict]]) -> None:
     print(f"emulator at 8k/s: {curve[-1][1]['summary']}")
 
 
-def print_tables(transport: str, realtime: dict, lockstep: dict) -> None:
+def print_tables(transport: str, realtime: dict, lockstep: dict, bare: dict | None = None) -> None:
     lat = [x * 1e6 for x in realtime["latencies"]]
     print(f"\nplant emulator over {transport} ({os.cpu_count()} cores, rig emulate and client as processes)\n")
     print(f"{'real time, 1 kHz SYNC + setpoint':<44}{'value':>12}{'goal':>10}")
@@ -203,6 +233,17 @@ def print_tables(transport: str, realtime: dict, lockstep: dict) -> None:
     print(f"{'SYNC -> last sensor frame, p90':<44}{percentile(lat, 0.9):>9.0f} us")
     print(f"{'SYNC -> last sensor frame, p99':<44}{percentile(lat, 0.99):>9.0f} us{'<= 200':>10}")
     print(f"{'bad frames seen by the client':<44}{realtime['bad']:>12d}")
+    if bare is not None:
+        floor = [x * 1e6 for x in bare["latencies"]]
+        print(f"\n{'SYNC -> last sensor frame, us':<44}{'p50':>7s}{'p90':>7s}{'p99':>7s}{'p99.9':>7s}{'answered':>10s}")
+        for name, values, r in (("bare responder (the transport's floor)", floor, bare),
+                                ("rig emulate", lat, realtime)):
+            print(f"{name:<44}" + "".join(f"{percentile(values, q):7.0f}" for q in (0.5, 0.9, 0.99, 0.999))
+                  + f"{len(values) / max(1, r['cycles']) * 100:9.1f}%")
+        print(f"{'ratio emulator / bare':<44}" + "".join(
+            f"{percentile(lat, q) / percentile(floor, q):7.2f}" for q in (0.5, 0.9, 0.99, 0.999)))
+        print(f"{'emulator minus bare, us':<44}" + "".join(
+            f"{percentile(lat, q) - percentile(floor, q):7.0f}" for q in (0.5, 0.9, 0.99, 0.999)))
     speed = lockstep["cycles"] / lockstep["wall_s"]
     llat = [x * 1e6 for x in lockstep["latencies"]]
     print(f"\n{'lockstep (next SYNC as soon as answered)':<44}{'value':>12}{'goal':>10}")
@@ -235,11 +276,12 @@ def main() -> None:
                 raise SystemExit("no vcan0 here: run inside ../shared/tools/uml-vcan/run")
             popen, run = subprocess.Popen, subprocess.run
             config, settings = "configs/emulator-vcan.yaml", {"interface": "socketcan", "channel": "vcan0"}
+        bare = run_case(popen, run, config, settings, args.seconds, lockstep=False, rt=rt, idle=False, bare=True)
         realtime = run_case(popen, run, config, settings, args.seconds, lockstep=False, rt=rt)
         lockstep = run_case(popen, run, config, settings, min(args.seconds, 5.0), lockstep=True, rt=rt)
         if not args.no_foreign:
             curve = foreign_curve(popen, run, config, settings, args.foreign_seconds, rt)
-    print_tables(args.transport, realtime, lockstep)
+    print_tables(args.transport, realtime, lockstep, bare)
     if curve is not None:
         print_foreign(curve)
 

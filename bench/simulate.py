@@ -112,11 +112,61 @@ def timed_runs(config, runs: int) -> tuple[list[float], object]:
     return walls, outcome
 
 
+def stage_table(runs: int) -> None:
+    """Where each microsecond of a warm simulated cycle goes (numba plant, the paper's case).
+
+    Every stage is wrapped in a perf_counter pair on one more run (~0.2 us each, so the stage
+    sum runs a little over the plain run); "the rest" is the loop's own code: the clock, the
+    cycle bookkeeping, the record's fields, keeping the record."""
+    config = load_config(ROOT / "configs" / "paper.yaml", ["simulate.plant_kernel=numba"])
+    simulate(config)
+    plain = statistics.median(timed_runs(config, runs)[0])
+    stages: dict[str, list[float]] = {}
+    perf = time.perf_counter
+
+    def timer(name: str, fn):
+        samples = stages.setdefault(name, [])
+
+        def timed(*args, **kwargs):
+            started = perf()
+            out = fn(*args, **kwargs)
+            samples.append(perf() - started)
+            return out
+        return timed
+
+    loop = build.rig_loop(config, build.simulated_rig(config), SimulatedClock())
+    io = loop.io
+    io.trigger = timer("trigger: plant advance (numba, 4 RK4 substeps)", io.trigger)
+    io.collect = timer("collect: plant state -> Sample", io.collect)
+    io.send, io.fault = timer("send", io.send), timer("io.fault", io.fault)
+    loop.estimation.estimate = timer("estimate (truth)", loop.estimation.estimate)
+    loop.trajectory.sample = timer("trajectory.sample", loop.trajectory.sample)
+    loop.controller.update = timer("controller.update (16)", loop.controller.update)
+    loop.safety.check = timer("safety.check", loop.safety.check)
+    loop.safety.clamp = timer("safety.clamp", loop.safety.clamp)
+    started = perf()
+    result = loop.run()
+    timed_wall = perf() - started
+    cycles = len(result.records)
+    print(f"\nwhere a warm simulated cycle goes ({cycles} cycles; plain run {plain / cycles * 1e6:.1f} us a cycle, "
+          f"x{2.0 / plain:.0f} real time; timed run {timed_wall / cycles * 1e6:.1f} us)\n")
+    print(f"{'stage':48s} {'mean us':>8s} {'share':>6s}")
+    accounted = 0.0
+    for name, samples in sorted(stages.items(), key=lambda kv: -sum(kv[1])):
+        mean = sum(samples[-cycles:]) / cycles   # tracking cycles (the trajectory check samples before)
+        accounted += mean
+        print(f"{name:48s} {mean * 1e6:8.2f} {mean / (timed_wall / cycles) * 100:5.0f}%")
+    rest = timed_wall / cycles - accounted
+    print(f"{'the rest: loop, clock, record, bookkeeping':48s} {rest * 1e6:8.2f} {rest / (timed_wall / cycles) * 100:5.0f}%")
+    print(f"{'100x real time would need':48s} {1e-3 / 100 * 1e6:8.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=7)
     parser.add_argument("--process-runs", type=int, default=7)
     parser.add_argument("--substep", type=float, default=None, help="override simulate.substep_s")
+    parser.add_argument("--no-stages", action="store_true", help="skip the table of where a cycle goes")
     args = parser.parse_args()
     if args.process_runs:
         process_table(args.process_runs)
@@ -146,6 +196,8 @@ def main() -> None:
         print(f"{name:24s} {wall * 1e3:8.1f} {p90 * 1e3:7.1f} {summary['simulated_s'] / wall:11.0f} "
               f"{statistics.median(python_walls) * 1e3:9.1f} "
               f"{summary['max_abs_error_m'] * 1e3:10.2f} {summary['rms_error_m'] * 1e3:7.2f} {diff:>11s}")
+    if not args.no_stages:
+        stage_table(args.runs)
 
 
 if __name__ == "__main__":

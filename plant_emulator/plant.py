@@ -81,6 +81,7 @@ class Plant:
             raise ValueError(f"Plant kernel must be numba or python (auto: choose_kernel), got {kernel!r}")
         use_numba = kernel == "numba"
         self.params = params
+        self._valve_count = params.valve_count   # asked on every advance and state
         self.kernel = kernel
         self.substep_s = float(substep_s)
         self._packed = pack_params(params)
@@ -143,8 +144,8 @@ class Plant:
                 raise ValueError(f"dt_s must be finite and > 0, got {dt_s!r}")
             self._last_substeps = max(1, math.ceil(dt_s / self.substep_s - 1e-9))
             self._last_dt = dt_s
-        if len(setpoint_m) != self.params.valve_count:
-            raise ValueError(f"setpoint needs {self.params.valve_count} value(s), got {len(setpoint_m)}")
+        if len(setpoint_m) != self._valve_count:
+            raise ValueError(f"setpoint needs {self._valve_count} value(s), got {len(setpoint_m)}")
         command_a = float(setpoint_m[0])
         command_b = float(setpoint_m[1]) if len(setpoint_m) == 2 else 0.0
         if not (math.isfinite(command_a) and math.isfinite(command_b)):
@@ -159,10 +160,11 @@ class Plant:
     @property
     def state(self) -> PlantState:
         y = self._y
-        spools = (y[S_SPOOL_A],) if self.params.valve_count == 1 else (y[S_SPOOL_A], y[S_SPOOL_B])
-        return PlantState(x1=float(y[S_X1]), x2=float(y[S_X2]), x3=float(y[S_X3]), x4=float(y[S_X4]),
-                          spool_m=tuple(float(s) for s in spools), stuck=bool(y[S_HELD] != 0.0),
-                          at_stop=int(y[S_AT_STOP]))
+        # Plain floats in one call (numba's state is an array: indexing it boxes each element).
+        x1, x2, x3, x4, spool_a, spool_b, held, _, at_stop, _ = y if isinstance(y, list) else y.tolist()
+        return PlantState(x1=x1, x2=x2, x3=x3, x4=x4,
+                          spool_m=(spool_a,) if self._valve_count == 1 else (spool_a, spool_b),
+                          stuck=held != 0.0, at_stop=int(at_stop))
 
     @property
     def acceleration_mps2(self) -> float:

@@ -18,23 +18,69 @@ import sys
 import tempfile
 import traceback
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 EXIT_OK, EXIT_TRIP, EXIT_USER_ERROR, EXIT_INTERNAL_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_STDOUT_CLOSED = 141   # 128 + SIGPIPE: what a shell reports for a filter whose reader went away
 
 
-def main(argv: list[str] | None = None) -> int:
+# Commands that leave nothing open when their handler returns (no child process, bus, thread or
+# viewer stream): the `rig` command ends them without the interpreter's teardown, which frees
+# every module and object one by one (50-90 ms here, a sixth of a `rig simulate`).
+_NOTHING_PENDING = frozenset({"simulate"})
+
+
+def console_main() -> NoReturn:
+    """The `rig` command (and `python -m rig.cli`); main() is the in-process entry tests call."""
+    code = main(fast_exit=True)
+    sys.exit(code)
+
+
+def main(argv: list[str] | None = None, fast_exit: bool = False) -> int:
+    """fast_exit: end the process as soon as a _NOTHING_PENDING command is done (the console)."""
     parser = _parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "handler"):
         parser.print_help()
         return EXIT_USER_ERROR
     _route_library_logging(args.debug)
+    code = _handle(args)
+    if fast_exit and args.command in _NOTHING_PENDING:
+        _exit_now(code)
+    return code
+
+
+def _exit_now(code: int) -> NoReturn:
+    """os._exit once what was printed is out (a closed pipe on stdout changes nothing)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    logging.shutdown()
+    os._exit(code)
+
+
+def _stdout_to_devnull() -> None:
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
+def _handle(args: argparse.Namespace) -> int:
     try:
         return args.handler(args)
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # The reader of stdout went away (`rig simulate | head -3`): end quietly, as a Unix filter
+        # does, and point stdout at /dev/null so that the final flush cannot raise again.
+        _stdout_to_devnull()
+        return EXIT_STDOUT_CLOSED
     except _user_errors() as exc:
         print(f"rig {args.command}: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USER_ERROR
@@ -338,4 +384,4 @@ def _recover(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -60,7 +60,7 @@ class SafetySupervisor:
 
     def clamp(self, spool_m: tuple[float, ...]) -> tuple[float, ...]:
         limit = self.limits.max_spool_m
-        return tuple(min(limit, max(-limit, u)) if u == u else 0.0 for u in spool_m)
+        return tuple([min(limit, max(-limit, u)) if u == u else 0.0 for u in spool_m])  # a list: no generator
 
     def _check_staleness(self, fresh_position: bool, fresh_pressure: bool, pressures_measured: bool) -> str | None:
         self._stale_position = 0 if fresh_position else self._stale_position + 1

@@ -84,3 +84,29 @@ def test_review_saves_a_recording(simulated_log, tmp_path: Path) -> None:
     done = rig("review", str(log), "--save", str(out))
     assert done.returncode == 0, done.stderr
     assert out.stat().st_size > 10_000
+
+
+def test_simulate_log_is_whole_when_the_command_ends_without_teardown(simulated_log) -> None:
+    """The console ends `rig simulate` with os._exit once done (no interpreter teardown): the JSON
+    it printed is complete and the log it wrote holds every cycle the summary counts."""
+    from logs.reader import read_run
+
+    log, summary = simulated_log
+    run = read_run(log)
+    assert run.complete and run.read_error is None    # closed with its footer
+    assert len(run.cycles["cycle"]) == summary["cycles"]
+
+
+def test_stdout_closed_by_its_reader_ends_quietly(tmp_path: Path) -> None:
+    """`rig simulate | head -3`: the reader going away is no internal error, and the log is written."""
+    log = tmp_path / "piped.mcap"
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "simulate", PAPER, "--log", str(log)],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert process.stdout is not None and process.stderr is not None
+    process.stdout.close()
+    stderr = process.stderr.read()
+    assert process.wait(timeout=120) == 141, stderr
+    assert stderr == ""
+    from logs.reader import read_run
+
+    assert read_run(log).complete
