@@ -13,6 +13,10 @@ the time from sending SYNC to receiving the cycle's last sensor frame
 /proc/<pid>/stat (utime + stime) over the run. Lockstep: the client sends the
 next SYNC as soon as the previous answers and setpoint are through.
 
+Before the emulator, the same client runs against a bare responder (the two TPDOs stamped
+with each SYNC's counter, nothing else, on the emulator's CPU and priority): the transport's
+and the machine's own floor, so that "emulator minus bare" is what the emulator adds.
+
 The emulator asks for SCHED_FIFO on its CPU by itself (`rig emulate` does by
 default); the client gets SCHED_FIFO 50 on the other CPU (chrt/taskset, as the
 rig's loop would), unless --no-rt. Both receive only the ids they listen to.
