@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any, Protocol
 
 from controllers.estimator import EstimatorParams, build_estimator
 from controllers.friction import FrictionCompensationParams
@@ -278,6 +279,10 @@ def expected_substeps(config: cfg.RigConfig, duration_s: float | None = None) ->
 # -- the loop --------------------------------------------------------------------------------
 
 
+class Motion(Controller, Trajectory, Protocol):
+    """A commissioning motion: its own controller and reference (rig.commission.motions)."""
+
+
 def estimation(config: cfg.RigConfig, io: RigIO) -> StateEstimation:
     """The plant's truth for a simulated rig with ideal sensors (the paper's full-state feedback);
     otherwise what sensors allow: velocity and acceleration from the encoder."""
@@ -289,12 +294,22 @@ def estimation(config: cfg.RigConfig, io: RigIO) -> StateEstimation:
 def rig_loop(
     config: cfg.RigConfig, io: RigIO, clock: Clock, *, sinks: Sequence[Sink] = (),
     stop: StopRequest | None = None, duration_s: float | None = None,
+    motion: Motion | None = None, soft_limits_m: tuple[float, float] | None = None,
 ) -> RigLoop:
     """The loop of every mode: controller, trajectory, estimation, safety and timing from the config,
-    around the mode's devices, clock and sinks. duration_s overrides the trajectory's length plus hold."""
-    reference = trajectory(config)
+    around the mode's devices, clock and sinks. duration_s overrides the trajectory's length plus hold.
+
+    motion: a commissioning motion, which is its own controller and reference (and lasts its own
+    duration_s); soft_limits_m: the stroke search's wider limits instead of safety.soft_limits_m."""
+    limits = safety_limits(config)
+    if soft_limits_m is not None:
+        limits = replace(limits, soft_limits_m=soft_limits_m)
+    law: Controller = controller(config) if motion is None else motion
+    reference: Trajectory = trajectory(config) if motion is None else motion
+    if motion is not None and duration_s is None:
+        duration_s = motion.duration_s
     return RigLoop(
-        io=io, clock=clock, controller=controller(config), trajectory=reference,
-        estimation=estimation(config, io), safety=SafetySupervisor(safety_limits(config)),
+        io=io, clock=clock, controller=law, trajectory=reference,
+        estimation=estimation(config, io), safety=SafetySupervisor(limits),
         settings=loop_settings(config, reference, duration_s), sinks=sinks, stop=stop,
     )

@@ -13,7 +13,7 @@ import datetime as dt
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,11 +25,10 @@ from plant_emulator.sensors import SensorModel
 from rig import build
 from rig.clock import SimulatedClock, WallClock
 from rig.config import ConfigError, RigConfig
-from rig.loop import RigLoop, StopRequest
+from rig.loop import StopRequest
 from rig.outcome import records_to_columns
 from rig.rig_io import RigIO
 from rig.run_log import log_path_for, open_run_log
-from rig.safety import SafetySupervisor
 from rig.sim_io import SimulatedRig
 
 Columns = dict[str, np.ndarray]
@@ -127,11 +126,6 @@ class Session:
                    arm_valve: bool = True) -> MotionRun:
         """Run one motion through the loop with rig run's safety; soft_limits_m widens them (stroke search)."""
         config = self.config
-        limits = build.safety_limits(config)
-        if soft_limits_m is not None:
-            limits = replace(limits, soft_limits_m=soft_limits_m)
-        # A motion's reference starts where the piston is (no approach); a controller run approaches its start.
-        settings = build.loop_settings(config, motion, duration_s=motion.duration_s)
         io: _FaultResetOnStart | _ValveDisabled = _FaultResetOnStart(self.io())
         if not arm_valve:
             io = _ValveDisabled(io)
@@ -145,9 +139,9 @@ class Session:
             writer = open_run_log(config, path, mode, in_process=True)
             self.logs.append(path)
         sinks = [s for s in (writer, _Progress(self, step, label, config.loop.period_s, self.progress)) if s is not None]
-        loop = RigLoop(io=io, clock=clock, controller=motion, trajectory=motion,
-                       estimation=build.estimation(config, io), safety=SafetySupervisor(limits),
-                       settings=settings, sinks=sinks, stop=self._stop)
+        # A motion's reference starts where the piston is (no approach); a controller run approaches its start.
+        loop = build.rig_loop(config, io, clock, sinks=sinks, stop=self._stop, motion=motion,
+                              soft_limits_m=soft_limits_m)
         try:
             result = loop.run()
         finally:
