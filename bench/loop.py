@@ -19,13 +19,14 @@ import json
 import os
 import subprocess
 import sys
-import time
 from contextlib import contextmanager
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 import numpy as np
+
+from bench.stages import stage_timer
 
 CONFIG = ROOT / "configs" / "emulator-udp.yaml"
 
@@ -97,17 +98,9 @@ def timed_stages(stages: dict[str, list[float]]):
     from rig import build
 
     original = build.rig_loop
-    perf = time.perf_counter
 
     def timer(name: str, fn):
-        samples = stages.setdefault(name, [])
-
-        def timed(*args, **kwargs):
-            started = perf()
-            out = fn(*args, **kwargs)
-            samples.append(perf() - started)
-            return out
-        return timed
+        return stage_timer(stages, name, fn)
 
     def rig_loop(*args, **kwargs):
         loop = original(*args, **kwargs)

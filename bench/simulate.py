@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import numpy as np
 
+from bench.stages import stage_timer
 from rig import build
 from rig.clock import SimulatedClock
 from rig.config import load_config
@@ -125,14 +126,7 @@ def stage_table(runs: int) -> None:
     perf = time.perf_counter
 
     def timer(name: str, fn):
-        samples = stages.setdefault(name, [])
-
-        def timed(*args, **kwargs):
-            started = perf()
-            out = fn(*args, **kwargs)
-            samples.append(perf() - started)
-            return out
-        return timed
+        return stage_timer(stages, name, fn)
 
     loop = build.rig_loop(config, build.simulated_rig(config), SimulatedClock())
     io = loop.io
