@@ -76,6 +76,8 @@ class ValveStatusMeasurement(Measurement):
 class PositionSensor(TypingProtocol):
     """Anything that gives the piston position per SYNC (the DBC encoder, a CiA 406 encoder, ...)."""
 
+    counter_by_arrival: Callable[[float], int] | None   # None: its TPDO echoes the SYNC counter
+
     def subscriptions(self) -> Mapping[int, Handler]: ...
 
     def read(self) -> EncoderMeasurement | None: ...
@@ -86,6 +88,8 @@ class PositionSensor(TypingProtocol):
 class PressureSensor(TypingProtocol):
     """Chamber and supply pressures per SYNC."""
 
+    counter_by_arrival: Callable[[float], int] | None   # None: its TPDO echoes the SYNC counter
+
     def subscriptions(self) -> Mapping[int, Handler]: ...
 
     def read(self) -> PressureMeasurement | None: ...
@@ -95,6 +99,8 @@ class PressureSensor(TypingProtocol):
 
 class Valve(TypingProtocol):
     """One valve amplifier: a setpoint frame per cycle out, its status in."""
+
+    counter_by_arrival: Callable[[float], int] | None   # None: its TPDO echoes the SYNC counter
 
     valve_index: int
     status_message: str          # the DBC message of its status (its SYNC divider)
@@ -118,9 +124,17 @@ class _SyncAnswers(Generic[M]):
     """
 
     latest: M | None
+    # A catalogue device whose TPDO ends before the SYNC-counter byte (our object 0x2000 is not
+    # mapped): the SYNC a frame answers is judged by when it arrived (SyncProducer.counter_at).
+    counter_by_arrival: Callable[[float], int] | None = None
 
     def read(self) -> M | None:
         return self.latest
+
+    def _answered(self, echoed: float, msg: can.Message) -> int:
+        """The SYNC this frame answers: the counter it echoes, or the one its arrival time tells."""
+        by_arrival = self.counter_by_arrival
+        return int(echoed) if by_arrival is None else by_arrival(msg.timestamp)
 
     def fresh(self, sync_counter: int) -> bool:
         latest = self.latest
@@ -155,7 +169,8 @@ class Encoder(_SyncAnswers[EncoderMeasurement]):
 
     def _on_position(self, values: Values, msg: can.Message) -> None:
         counts = int(values[self._i_counts])
-        self.latest = EncoderMeasurement(msg.timestamp, int(values[self._i_counter]), self.counts_to_m(counts), counts)
+        self.latest = EncoderMeasurement(msg.timestamp, self._answered(values[self._i_counter], msg),
+                                         self.counts_to_m(counts), counts)
 
 
 class PressureSensors(_SyncAnswers[PressureMeasurement]):
@@ -170,7 +185,8 @@ class PressureSensors(_SyncAnswers[PressureMeasurement]):
 
     def _on_pressures(self, values: Values, msg: can.Message) -> None:
         a, b, s, c = self._indices
-        self.latest = PressureMeasurement(msg.timestamp, int(values[c]), float(values[a]), float(values[b]), float(values[s]))
+        self.latest = PressureMeasurement(msg.timestamp, self._answered(values[c], msg),
+                                          float(values[a]), float(values[b]), float(values[s]))
 
 
 class ValveAmplifier(_SyncAnswers[ValveStatusMeasurement]):
@@ -237,7 +253,8 @@ class ValveAmplifier(_SyncAnswers[ValveStatusMeasurement]):
 
     def _on_status(self, values: Values, msg: can.Message) -> None:
         self.latest = ValveStatusMeasurement(
-            msg.timestamp, int(values[self._i_counter]), int(values[self._i_status]), float(values[self._i_spool]),
+            msg.timestamp, self._answered(values[self._i_counter], msg), int(values[self._i_status]),
+            float(values[self._i_spool]),
         )
 
 
@@ -245,17 +262,33 @@ class ValveAmplifier(_SyncAnswers[ValveStatusMeasurement]):
 class SyncProducer:
     """SYNC with the CiA 301 counter (1..240). The loop calls send() at the start of each cycle."""
 
-    def __init__(self, protocol: CanProtocol, sink: FrameSink) -> None:
+    def __init__(self, protocol: CanProtocol, sink: FrameSink, clock: Callable[[], float] = time.time) -> None:
+        """clock: the base of python-can's msg.timestamp (counter_at compares the two)."""
         self._sink = sink
+        self._clock = clock
         self._id = protocol.ids.sync
         protocol.require_signals("SYNC", ("Counter",))
         self.counter = 0  # last counter sent; 0 before the first SYNC
+        # (time.time() just before sending, counter) of the SYNC before the last, and of the last
+        self._sent: tuple[tuple[float, int], tuple[float, int]] = ((-math.inf, 0), (-math.inf, 0))
 
     def send(self) -> int:
         """Send the next SYNC; returns its counter (what this cycle's answers will echo)."""
         self.counter = next_sync_counter(self.counter)
+        self._sent = (self._sent[1], (self._clock(), self.counter))
         self._sink(can.Message(arbitration_id=self._id, data=bytes((self.counter,)), is_extended_id=False))
         return self.counter
+
+    def counter_at(self, timestamp_s: float) -> int:
+        """The SYNC a frame received at timestamp_s (python-can's msg.timestamp: time.time() base,
+        the kernel's receive time on SocketCAN) answers: the last one sent before it; 0 (none) when
+        it arrived before the SYNC before the last, or carries no receive time."""
+        (before_last_s, before_last), (last_s, last) = self._sent
+        if timestamp_s >= last_s:
+            return last
+        if timestamp_s >= before_last_s:
+            return before_last
+        return 0
 
     def frames(self) -> list[can.Message]:
         """One full counter period of SYNC frames (1..240)."""

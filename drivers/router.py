@@ -36,6 +36,7 @@ class FrameRouter:
         self.health = health if health is not None else BusHealth()
         self.tap: Callable[[can.Message], None] | None = None
         self._routes: dict[int, tuple[MessageCodec, list[Handler]]] = {}
+        self._without_counter: set[int] = set()
 
     def attach(self, *devices: Device) -> None:
         for device in devices:
@@ -47,6 +48,17 @@ class FrameRouter:
         if codec is None:
             raise ValueError(f"frame id {frame_id:#x} is not in the protocol")
         self._routes.setdefault(frame_id, (codec, []))[1].append(handler)
+
+    def accept_without_counter(self, frame_id: int) -> None:
+        """Also take this TPDO one byte short: a catalogue device that does not map the SYNC-counter
+        byte (the DBC's last byte, SyncCounter) sends the frame without it; it decodes as counter 0."""
+        codec = self.protocol.codec_for_id(frame_id)
+        if codec is None:
+            raise ValueError(f"frame id {frame_id:#x} is not in the protocol")
+        last = codec.signals[-1]
+        if last.name != "SyncCounter" or last.start_bit != 8 * (codec.length - 1) or last.length != 8:
+            raise ValueError(f"{codec.name}: its last byte is not the SyncCounter, so it cannot be left out")
+        self._without_counter.add(frame_id)
 
     def dispatch(self, msg: can.Message) -> bool:
         """Route one frame; True when it was a good frame of ours."""
@@ -68,9 +80,12 @@ class FrameRouter:
             return False
         data = msg.data
         if len(data) != codec.length:
-            health.wrong_dlc += 1
-            health.last_wrong_dlc_id = frame_id
-            return False
+            if len(data) == codec.length - 1 and frame_id in self._without_counter:
+                data = data + b"\0"   # a bytearray, as python-can gives it
+            else:
+                health.wrong_dlc += 1
+                health.last_wrong_dlc_id = frame_id
+                return False
         values = codec.decode(data)
         bad = codec.first_out_of_range(values)
         if bad >= 0:

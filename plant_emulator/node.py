@@ -78,6 +78,7 @@ class NodeParams:
     faults: FaultParams = field(default_factory=FaultParams)
     eds: Mapping[str, str] = field(default_factory=dict)          # role -> EDS file (default: drivers/)
     without_sdo: frozenset[str] = frozenset()                      # roles that are DBC-only devices
+    without_counter: frozenset[str] = frozenset()                  # roles whose TPDO has no SYNC-counter byte
     absent: frozenset[str] = frozenset()                           # roles nobody impersonates
     device_types: Mapping[str, int] = field(default_factory=dict)  # role -> 0x1000 reported instead
 
@@ -160,7 +161,7 @@ class EmulatorNode:
         settings = DeviceSettings(
             heartbeat_period_s=p.heartbeat_period_s, self_starting=p.start_operational,
             sdo=role not in p.without_sdo, device_type=p.device_types.get(role),
-            tpdo_every=None, rig_node_id=p.node_ids.rig, rig_heartbeat_timeout_s=p.rig_heartbeat_timeout_s,
+            tpdo_every=None, sync_counter=role not in p.without_counter, rig_node_id=p.node_ids.rig, rig_heartbeat_timeout_s=p.rig_heartbeat_timeout_s,
             rpdo_deadline_s=p.rpdo_deadline_s,
         )
         args = (role, node_id, self.protocol, self.side, load_od(path, node_id), settings, self._send)

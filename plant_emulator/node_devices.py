@@ -50,6 +50,7 @@ class DeviceSettings:
     sdo: bool = True                      # False: a DBC-only device (no SDO server)
     device_type: int | None = None        # None: the EDS's 0x1000
     tpdo_every: int | None = None         # None: the DBC's TransmissionType
+    sync_counter: bool = True             # False: its TPDO ends before the SYNC-counter byte (a catalogue device)
     # valves only
     rig_node_id: int = 0x01
     rig_heartbeat_timeout_s: float = 0.3  # 0x1016
@@ -80,7 +81,7 @@ class TpdoSchedule:
 class PreparedFrame:
     """A TPDO filled when its values are known; a SYNC only stamps the counter byte and sends it."""
 
-    def __init__(self, protocol: CanProtocol, message: str) -> None:
+    def __init__(self, protocol: CanProtocol, message: str, with_counter: bool = True) -> None:
         codec = protocol.codec(message)
         self.codec = codec
         self._encode = codec.encode_values
@@ -88,20 +89,30 @@ class PreparedFrame:
         if counter.start_bit % 8 or counter.length != 8:
             raise ValueError(f"{message}.SyncCounter must be one whole byte of the frame")
         self._counter_byte = counter.start_bit // 8
+        self.with_counter = with_counter
+        # Without the counter (a catalogue device that cannot map object 0x2000) the frame ends before it.
+        if not with_counter and self._counter_byte != codec.length - 1:
+            raise ValueError(f"{message}.SyncCounter is not the last byte: it cannot be left out")
+        self._length = codec.length if with_counter else codec.length - 1
         self.msg = protocol.message(message, *([0] * len(codec.signals)))
+        if not with_counter:
+            self.msg.data = self.msg.data[: self._length]
+            self.msg.dlc = self._length
 
     def fill(self, *values: float | int) -> None:
         """Every signal but the counter, in DBC order (the counter is last)."""
-        self.msg.data[:] = self._encode(*values, 0)
+        self.msg.data[:] = self._encode(*values, 0)[: self._length]
 
     def stamp(self, counter: int) -> can.Message:
-        self.msg.data[self._counter_byte] = counter
+        if self.with_counter:
+            self.msg.data[self._counter_byte] = counter
         return self.msg
 
     def raw(self, signal: str) -> int:
         """A signal's raw value as it is in the frame now (SDO reads of mapped objects)."""
         layout = self.codec.signals[self.codec.index(signal)]
-        raw = (int.from_bytes(self.msg.data, "little") >> layout.start_bit) & ((1 << layout.length) - 1)
+        data = bytes(self.msg.data).ljust(self.codec.length, b"\0")
+        raw = (int.from_bytes(data, "little") >> layout.start_bit) & ((1 << layout.length) - 1)
         if layout.is_signed and raw & (1 << (layout.length - 1)):
             raw -= 1 << layout.length
         return raw
@@ -120,7 +131,7 @@ class EmulatedDevice:
         self.nmt = NmtSlave(node_id, settings.self_starting)
         self.heartbeat = HeartbeatProducer(settings.heartbeat_period_s)
         self.emcy = EmcyProducer(lambda code, register: side.emcy(role, code, register), send)
-        self.tpdo = PreparedFrame(protocol, TPDO_MESSAGES[role])
+        self.tpdo = PreparedFrame(protocol, TPDO_MESSAGES[role], with_counter=settings.sync_counter)
         every = settings.tpdo_every or protocol.sync_divider(TPDO_MESSAGES[role]) or 1
         self.schedule = TpdoSchedule(every)
         self.dictionary = DeviceDictionary(od)

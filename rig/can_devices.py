@@ -37,6 +37,11 @@ class RigDevices:
     valves: tuple[Valve, ...]
     specs: tuple[DeviceSpec, ...]
     notes: tuple[str, ...] = ()      # one warning line each (devices without SDO)
+    without_counter: frozenset[str] = frozenset()   # roles whose TPDO carries no SYNC counter
+
+    def by_role(self) -> dict[str, PositionSensor | PressureSensor | Valve]:
+        return dict(zip(("encoder", "pressures", *VALVE_ROLES), (self.encoder, self.pressures, *self.valves),
+                        strict=False))
 
     @property
     def sdo_specs(self) -> tuple[DeviceSpec, ...]:
@@ -60,7 +65,8 @@ def can_devices(config: RigConfig, protocol: CanProtocol) -> RigDevices:
     without = [spec.label for spec in specs if spec.od is None]
     notes = (f"devices without SDO (driver dbc): {', '.join(without)}: their heartbeat times, RPDO deadline "
              f"and transmission types are neither set nor checked",) if without else ()
-    return RigDevices(encoder, pressures, valves, specs, notes)
+    without_counter = frozenset(role for role in roles if not getattr(config.devices, role).sync_counter)
+    return RigDevices(encoder, pressures, valves, specs, notes, without_counter)
 
 
 def device_spec(config: RigConfig, protocol: CanProtocol, role: str) -> DeviceSpec:

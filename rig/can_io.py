@@ -113,6 +113,7 @@ class CanRig:
         self.router.attach(self.encoder, self.pressures, *self.valves, self.heartbeats, self.emcy, self.estop)
         self.router.tap = self._tap
         self.sync = SyncProducer(protocol, sink)
+        self._match_answers_by_arrival()
         self.nmt = NmtMaster(protocol, sink)
         self.heartbeat = HeartbeatProducer(protocol, sink, role="rig", period_s=s.heartbeat_period_s,
                                            clock=time.perf_counter)
@@ -121,6 +122,14 @@ class CanRig:
         self.heartbeat.state = NmtState.OPERATIONAL
         self.nmt.start()
         self._wait_for_devices()
+
+    def _match_answers_by_arrival(self) -> None:
+        """Devices without the SYNC-counter byte: their frames answer the last SYNC sent before they arrived."""
+        for role, device in self.devices.by_role().items():
+            if role in self.devices.without_counter:
+                device.counter_by_arrival = self.sync.counter_at
+                for frame_id in device.subscriptions():
+                    self.router.accept_without_counter(frame_id)
 
     def _bring_up(self) -> None:
         """CiA 302-style: every node pre-operational, then each CANopen device configured over SDO."""

@@ -510,6 +510,13 @@ class Device(_Section):
 
     driver: Literal["cia406", "cia404", "cia408", "dbc"]
     eds: str | None = Field(None, min_length=1, max_length=4096)   # None: the driver's EDS in drivers/
+    # true: its TPDO ends with the SYNC-counter byte (object 0x2000, as the emulator's devices and the
+    # EDS in drivers/ map it); false: a catalogue device that cannot map it sends the frame one byte
+    # short, and the SYNC each frame answers is told by when it arrived (the bus must timestamp frames)
+    sync_counter: bool = True
+
+
+_ROLE_PROFILE = {"encoder": "cia406", "pressures": "cia404", "valve_a": "cia408", "valve_b": "cia408"}
 
 
 class Devices(_Section):
@@ -524,9 +531,19 @@ class Devices(_Section):
     consumer_heartbeat_s: float = Field(0.3, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S)
     sdo_timeout_s: float = Field(0.3, gt=0, le=10.0)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _role_profile_by_default(cls, raw: Any) -> Any:
+        """`devices.encoder.sync_counter: false` alone keeps the role's profile driver."""
+        if isinstance(raw, dict):
+            raw = {role: {"driver": _ROLE_PROFILE[role], **value}
+                   if role in _ROLE_PROFILE and isinstance(value, dict) and "driver" not in value else value
+                   for role, value in raw.items()}
+        return raw
+
     @model_validator(mode="after")
     def _drivers_fit_roles(self) -> Devices:
-        fits = {"encoder": "cia406", "pressures": "cia404", "valve_a": "cia408", "valve_b": "cia408"}
+        fits = _ROLE_PROFILE
         for role, profile in fits.items():
             driver = getattr(self, role).driver
             if driver not in (profile, "dbc"):

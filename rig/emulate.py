@@ -44,6 +44,7 @@ def node_params(config: cfg.RigConfig) -> NodeParams:
         faults=fault_params(emulator.faults),
         eds={role: getattr(config.devices, role).eds for role in _ROLES if getattr(config.devices, role).eds},
         without_sdo=frozenset(role for role in _ROLES if getattr(config.devices, role).driver == "dbc"),
+        without_counter=frozenset(role for role in _ROLES if not getattr(config.devices, role).sync_counter),
         absent=frozenset(emulator.absent),
         device_types={str(role): value for role, value in emulator.device_types.items()},
     )

@@ -272,3 +272,41 @@ def test_dbc_devices_need_the_explicit_switch_and_run_without_sdo_with_a_warning
         rig.make_safe()
         rig.close()
         emulator.stop()
+
+
+def test_devices_without_the_sync_counter_byte_are_matched_by_arrival() -> None:
+    """Catalogue devices (no object 0x2000 in their TPDO): the emulator sends each TPDO one byte short,
+    the rig takes the answer that arrives after its SYNC as that SYNC's."""
+    config = virtual_config(*(f"devices.{role}.sync_counter=false" for role in ("encoder", "pressures", "valve_a")))
+    emulator = Emulator(config)
+    rig = build.can_rig(config)
+    try:
+        rig.configure(time.perf_counter())
+        rig.arm(time.perf_counter())
+        samples = [cycle(rig) for _ in range(30)]
+        answered = [s for s in samples if s.fresh_position and s.fresh_pressure]
+        assert len(answered) >= 20, [(s.fresh_position, s.fresh_pressure) for s in samples]
+        assert answered[-1].position_m == pytest.approx(-0.5, abs=1e-2)
+        assert answered[-1].pressure_a_pa > 1e5
+        assert rig.health.wrong_dlc == 0 and rig.fault(time.perf_counter()) is None
+    finally:
+        rig.make_safe()
+        rig.close()
+        emulator.stop()
+
+
+def test_a_device_without_the_counter_byte_that_the_config_does_not_declare_goes_stale() -> None:
+    """The emulator's encoder sends short frames but the rig's config expects the counter: counted, never fresh."""
+    emulator_config = virtual_config("devices.encoder.sync_counter=false")
+    emulator = Emulator(emulator_config)
+    rig = build.can_rig(virtual_config(f"can.channel={emulator_config.can.channel}"))
+    try:
+        rig.configure(time.perf_counter())
+        rig.arm(time.perf_counter())
+        samples = [cycle(rig) for _ in range(10)]
+        assert not any(s.fresh_position for s in samples) and any(s.fresh_pressure for s in samples)
+        assert rig.health.wrong_dlc >= 5
+    finally:
+        rig.make_safe()
+        rig.close()
+        emulator.stop()

@@ -116,6 +116,9 @@ LOCKSTEP_CASES = [
     pytest.param(OBSERVER_FS45_FC20, id="eq16_observer_fs45_fc20"),
     pytest.param(OBSERVER_FS45_FC20 + MOVE_AND_HOLD, id="eq16_observer_move_and_hold"),
     pytest.param(["controller.name=pid"] + MOVE_AND_HOLD, id="pid_move_and_hold"),
+    # Catalogue devices that cannot map the SYNC-counter byte: every TPDO one byte short, matched by arrival.
+    pytest.param([f"devices.{role}.sync_counter=false" for role in ("encoder", "pressures", "valve_a")],
+                 id="eq16_devices_without_sync_counter"),
 ]
 
 
