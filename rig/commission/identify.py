@@ -44,6 +44,29 @@ def noise_levels(position_m: np.ndarray, pressures_pa: dict[str, np.ndarray], re
     )
 
 
+def moving_noise_levels(position_m: np.ndarray, pressures_pa: dict[str, np.ndarray], resolution_m: float) -> Noise:
+    """As `noise_levels`, for a piston that moves throughout (no still stretch to measure on).
+
+    A free piston under a pressure imbalance accelerates: a curve, not a line, which a detrend
+    would count as noise. At 1 kHz the motion is smooth from one sample to the next, so the
+    second differences are the noise's alone: std(d2 y) = sqrt(6) std(y) for white noise.
+    """
+    counts = position_m / resolution_m
+    return Noise(
+        encoder_std_counts=_second_difference_std(counts),
+        encoder_span_counts=float(np.nanmax(counts) - np.nanmin(counts)) if counts.size else math.nan,
+        pressure_std_pa={name: _second_difference_std(p) for name, p in pressures_pa.items()},
+        pressure_mean_pa={name: float(np.nanmean(p)) for name, p in pressures_pa.items()},
+    )
+
+
+def _second_difference_std(y: np.ndarray) -> float:
+    y = y[np.isfinite(y)]
+    if y.size < 4:
+        return math.nan
+    return float(np.std(np.diff(y, 2)) / math.sqrt(6.0))
+
+
 def still_prefix(position_m: np.ndarray, tolerance_m: float) -> int:
     """How many leading samples stay within tolerance of the first ones (before a creep)."""
     ok = np.isfinite(position_m)
@@ -234,17 +257,29 @@ def simulate_response(t: np.ndarray, force: np.ndarray, mass_kg: float, coulomb_
 
 def fit_mass(t: np.ndarray, x: np.ndarray, force: np.ndarray, coulomb_n: float, viscous_nspm: float,
              mass_guess_kg: float) -> MassFit:
-    """The moving mass that makes the force-driven model follow the measured step response."""
+    """The moving mass that makes the force-driven model follow the measured step response.
+
+    The start velocity is fitted too: with little friction the piston does not come to rest
+    on the air springs of its closed chambers, so the step starts from a moving piston (and
+    the velocity estimate restarts with each motion, so it cannot say how fast).
+    """
     ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(force)
     t, x, force = t[ok], x[ok], force[ok]
     if t.size < 20:
         raise ValueError("step response too short to fit a mass")
 
-    def residual(theta: np.ndarray) -> np.ndarray:
+    def from_rest(theta: np.ndarray) -> np.ndarray:
         return simulate_response(t, force, math.exp(theta[0]), coulomb_n, viscous_nspm, x[0]) - x
 
+    def moving(theta: np.ndarray) -> np.ndarray:
+        return simulate_response(t, force, math.exp(theta[0]), coulomb_n, viscous_nspm, x[0], theta[1]) - x
+
     guess = math.log(max(mass_guess_kg, 1e-3))
-    solution = least_squares(residual, x0=[guess], bounds=([guess - 3.0], [guess + 3.0]), x_scale=[0.3])
-    mass = math.exp(float(solution.x[0]))
-    model = simulate_response(t, force, mass, coulomb_n, viscous_nspm, x[0])
+    rest = least_squares(from_rest, x0=[guess], bounds=([guess - 3.0], [guess + 3.0]), x_scale=[0.3])
+    # From the at-rest fit on: the stick at v = 0 is a kink the joint fit should not have to start on.
+    joint = least_squares(moving, x0=[rest.x[0], 1e-3], bounds=([guess - 3.0, -10.0], [guess + 3.0, 10.0]),
+                          x_scale=[0.3, 0.1])
+    theta = (rest.x[0], 0.0) if rest.cost <= joint.cost else (joint.x[0], joint.x[1])
+    mass = math.exp(float(theta[0]))
+    model = simulate_response(t, force, mass, coulomb_n, viscous_nspm, x[0], float(theta[1]))
     return MassFit(mass, float(np.sqrt(np.mean((model - x) ** 2))), t, x, model)

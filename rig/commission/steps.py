@@ -299,6 +299,10 @@ def step_sensors(session: Session, settings: Settings) -> StepResult:
                                        session.resolution_m)
         noise = identify.Noise(steady.encoder_std_counts, noise.encoder_span_counts,
                                steady.pressure_std_pa, noise.pressure_mean_pa)
+    elif still < 20:   # moving from the start (a pressure imbalance, no friction to hold it): the motion is no noise
+        moving = identify.moving_noise_levels(c["position_m"], pressures, session.resolution_m)
+        noise = identify.Noise(moving.encoder_std_counts, noise.encoder_span_counts,
+                               moving.pressure_std_pa, noise.pressure_mean_pa)
     plant = config.plant
     supply = noise.pressure_mean_pa["supply"]
     rows = [["encoder", _fmt(noise.encoder_std_counts, "counts"), _fmt(noise.encoder_span_counts, "counts span"), ""]]
@@ -332,7 +336,8 @@ def step_sensors(session: Session, settings: Settings) -> StepResult:
         # A disabled valve with a null error leaks: the piston creeps. Not a sensor fault; the valve step measures it.
         creep = noise.encoder_span_counts * session.resolution_m
         session.say(f"  note: the piston crept {creep * 1e3:.2f} mm in {settings.sensors_s:g} s with the valve disabled "
-                    "(a leaking valve null); encoder noise taken before it moved")
+                    "(a leaking valve null, or unequal chamber forces and little friction); encoder noise taken before it moved "
+                    "or from its smooth motion")
         result.measurements["creep_m"] = creep
     return result
 

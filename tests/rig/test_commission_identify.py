@@ -88,3 +88,27 @@ def test_noise_levels_ignore_a_slow_drift() -> None:
     noise = identify.noise_levels(position, pressures, 1e-6)
     assert noise.encoder_std_counts == pytest.approx(2.0, rel=0.15)
     assert noise.pressure_std_pa["a"] == pytest.approx(150.0, rel=0.15)
+
+
+def test_mass_fit_from_a_piston_already_moving() -> None:
+    # Little friction: the piston swings on its chambers' air springs and is still moving when the step starts.
+    rng = np.random.default_rng(8)
+    t = np.arange(0, 0.3, 1e-3)
+    force = 55.0 - 300.0 * t
+    true = identify.simulate_response(t, force, 10.0, 0.0, 15.0, x0=-0.367, v0=0.29)
+    measured = np.round((true + rng.normal(0, 1e-6, t.size)) / 1e-6) * 1e-6
+    fit = identify.fit_mass(t, measured, force, 0.0, 15.0, mass_guess_kg=10.0)
+    assert fit.mass_kg == pytest.approx(10.0, rel=0.03)
+    assert fit.residual_rms_m < 1e-5
+
+
+def test_noise_of_a_piston_moving_from_the_start_is_not_its_motion() -> None:
+    # Valve disabled, unequal chamber pressures, no friction: the piston accelerates away at once.
+    rng = np.random.default_rng(9)
+    t = np.arange(0, 0.5, 1e-3)
+    position = 1e-6 * np.round((-0.5 + 1.2 * t**2) / 1e-6 + rng.normal(0, 2.0, t.size))
+    pressures = {"a": 4.5e5 - 3e5 * t**2 + rng.normal(0, 150.0, t.size)}
+    noise = identify.moving_noise_levels(position, pressures, 1e-6)
+    assert noise.encoder_std_counts == pytest.approx(2.0, rel=0.15)
+    assert noise.pressure_std_pa["a"] == pytest.approx(150.0, rel=0.15)
+    assert identify.noise_levels(position, pressures, 1e-6).encoder_std_counts > 100   # a detrend counts the curve

@@ -127,3 +127,20 @@ def test_all_recovers_the_plant_and_tracks_better_with_the_calibration(tmp_path:
           f"with the calibration {with_cal['max_abs_error_m'] * 1e3:.2f} mm")
     assert with_cal["max_abs_error_m"] < without["max_abs_error_m"]
     assert math.isfinite(with_cal["rms_error_m"])
+
+
+@pytest.mark.slow
+def test_the_papers_frictionless_plant_commissions(tmp_path: Path) -> None:
+    # configs/paper.yaml as it stands: no friction, and its initial pressures push the piston away at once
+    # with the valve disabled; the closed chambers then swing it on their air springs between motions.
+    config = tmp_path / "rig.yaml"
+    paper = yaml.safe_load((Path(__file__).resolve().parents[2] / "configs" / "paper.yaml").read_text())
+    paper["logging"] = {"directory": str(tmp_path / "runs")}
+    config.write_text(yaml.safe_dump(paper))
+    calibration = tmp_path / "rig.calibration.yaml"
+    outcome = commission(config, [], ["sensors", "valve", "stroke", "friction"], calibration, sim=True,
+                         assume_yes=True, progress=False, out=io.StringIO())
+    assert outcome.error is None, outcome.error
+    found = yaml.safe_load(calibration.read_text())
+    assert found["commissioning"]["valve"]["rate_threshold_pas"] < 1e4     # the motion was not taken for noise
+    assert found["plant"]["mass_kg"] == pytest.approx(10.0, rel=0.05)
