@@ -201,7 +201,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="inject a fault, e.g. --fault drop_rate=0.01 --fault stuck_encoder_after_s=1")
 
     bus = sub.add_parser("bus", help="the CAN bus: `rig bus scan CONFIG`", description="the CAN bus")
-    bus_sub = bus.add_subparsers(dest="bus_command")
+    bus_sub = bus.add_subparsers(dest="bus_command", required=True, metavar="scan")   # `rig bus` alone: a usage error
     p = bus_sub.add_parser("scan", help="which nodes answer: NMT state, identity, device type against the config",
                            description="which nodes answer: NMT state, identity (0x1018), device type (0x1000)")
     p.add_argument("config", help="rig config (YAML), e.g. configs/emulator-udp.yaml")

@@ -207,7 +207,33 @@ def validate_plan(data: dict[str, Any], source: str = "plan") -> Plan:
             merged_criteria(plan, scenario)
     except ValidationError as exc:
         raise ConfigError(f"{source}: {_one_line(exc, data)}") from None
+    _ratios_refer_to_cases(plan, source)
     return plan
+
+
+def _ratios_refer_to_cases(plan: Plan, source: str) -> None:
+    """A ratio's `of:` names a case of this plan: a typo is a user error now, not a failed case later."""
+    names = [case_name(scenario.name, values) for scenario in plan.scenarios for values in _combinations(scenario)]
+    for scenario in plan.scenarios:
+        for key, bound in merged_criteria(plan, scenario).bounds().items():
+            if bound.of is not None and bound.of not in names:
+                match = difflib.get_close_matches(bound.of, names, n=1)
+                hint = f" (did you mean {match[0]}?)" if match else f" (cases: {', '.join(names[:8])})"
+                raise ConfigError(f"{source}: scenarios[{scenario.name}].criteria.{key}.of: "
+                                  f"no case named {bound.of!r} in this plan{hint}")
+
+
+def _combinations(scenario: Scenario) -> list[tuple[tuple[str, Any], ...]]:
+    keys = list(scenario.matrix)
+    if not keys:
+        return [()]
+    return [tuple(zip(keys, combination, strict=True))
+            for combination in itertools.product(*(scenario.matrix[k] for k in keys))]
+
+
+def case_name(scenario: str, values: tuple[tuple[str, Any], ...]) -> str:
+    """A case is its scenario's name, with its matrix values: eq16[mass_kg=20,static_n=45]."""
+    return scenario + (f"[{','.join(f'{_short(k)}={_text(v)}' for k, v in values)}]" if values else "")
 
 
 def merged_criteria(plan: Plan, scenario: Scenario) -> Criteria:
@@ -260,10 +286,8 @@ def expand(plan: Plan, plan_path: str | Path, extra_overrides: list[str] | None 
         fixed += [override(f"trajectory.{k}", v) for k, v in scenario.trajectory.items()]
         fixed += [override(f"emulator.faults.{k}", v) for k, v in scenario.faults.items()]
         criteria = merged_criteria(plan, scenario)
-        keys = list(scenario.matrix)
-        for combination in itertools.product(*(scenario.matrix[k] for k in keys)) if keys else [()]:
-            values = tuple(zip(keys, combination, strict=True))
-            name = scenario.name + (f"[{','.join(f'{_short(k)}={_text(v)}' for k, v in values)}]" if values else "")
+        for values in _combinations(scenario):
+            name = case_name(scenario.name, values)
             overrides = fixed + [override(k, v) for k, v in values] + list(extra_overrides or [])
             cases.append(Case(
                 plan=plan.name, scenario=scenario.name, name=name, config_path=base,

@@ -62,6 +62,12 @@ def test_missing_config_file_is_one_line() -> None:
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
 
 
+def test_bus_without_its_subcommand_is_a_usage_error_on_stderr() -> None:
+    done = rig("bus")
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.strip().splitlines()[-1] == "rig bus: error: the following arguments are required: scan"
+
+
 def test_trip_exits_non_zero_with_the_reason() -> None:
     done = rig("simulate", PAPER, "--no-log", "--set", "controller.name=eq24")
     assert done.returncode == 1

@@ -34,12 +34,20 @@ def plan(**scenario) -> dict:
     ({"name": "t", "config": "c.yaml", "scenarios": [{"name": "a"}, {"name": "a"}]}, "names must be unique (a twice)"),
     ({"name": "t", "scenarios": [{"name": "a"}]}, "config: missing"),
     (plan(name="a b"), "use letters, digits"),
+    (plan(criteria={"max_abs_error_m": {"max_ratio": 0.5, "of": "eq61"}}),
+     "scenarios[s].criteria.max_abs_error_m.of: no case named 'eq61' in this plan (cases: s)"),
+    (plan(matrix={"plant.mass_kg": [5.0, 10.0]}, criteria={"rms_error_m": {"max_ratio": 2, "of": "s[mass_kg=7]"}}),
+     "no case named 's[mass_kg=7]' in this plan (did you mean s[mass_kg=5]?)"),
 ])
 def test_a_wrong_plan_is_one_line_naming_the_key(data: dict, message: str) -> None:
     with pytest.raises(ConfigError) as error:
         validate_plan(data, source="p.yaml")
     assert message in str(error.value) and "\n" not in str(error.value)
     assert str(error.value).startswith("p.yaml: ")
+
+
+def test_a_ratio_may_refer_to_a_matrix_case() -> None:
+    validate_plan(plan(matrix={"plant.mass_kg": [5.0, 10.0]}, criteria={"rms_error_m": {"max_ratio": 2, "of": "s[mass_kg=5]"}}))
 
 
 def test_a_matrix_is_one_case_per_combination_named_by_its_values() -> None:
