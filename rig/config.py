@@ -724,6 +724,8 @@ _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _n
 # YAML 1.2 floats: PyYAML (YAML 1.1) reads 1e-3 as the text '1e-3' because it lacks a dot.
 _StrictLoader.add_implicit_resolver(
     "tag:yaml.org,2002:float", re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789"))
+# Test plans and `rig sweep --matrix` read YAML the way configs do (1e-5 a number, no key twice).
+StrictLoader = _StrictLoader
 
 
 def _read_bounded(path: Path) -> bytes:

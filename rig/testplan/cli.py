@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rig.config import ConfigError
+from rig.config import ConfigError, StrictLoader
 
 
 def add_commands(sub: Any) -> None:
@@ -120,7 +120,7 @@ def _exit_code(counts: dict[str, int]) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from rig.testplan.engine import count, format_table
     from rig.testplan.plan import load_plan, validate_plan
-    from rig.testplan.sweep import matrix_keys, plot_sweep, write_table
+    from rig.testplan.sweep import plot_sweep, write_table
 
     plan_path = args.plan
     raw = _read_mapping(plan_path)
@@ -139,24 +139,37 @@ def _sweep(args: argparse.Namespace) -> int:
         for case in cases:
             print(case.name)
         return 0
+    x, y = _sweep_axes(args, plan_path, cases)   # a wrong --figure, --x or --y stops before the cases run
     results, wall_s, out = _execute(args, plan, cases)
     print(format_table(results))
-    keys = matrix_keys(results)
-    if not keys:
-        raise ConfigError(f"{plan_path}: no matrix in these cases; nothing to sweep")
-    x = args.x or keys[0]
-    y = None if args.y == "none" else (args.y or next((k for k in keys if k != x), None))
     table = write_table(args.table or out / "sweep.csv", results)
     plot = plot_sweep(args.plot or out / f"sweep-{args.figure}.png", results, args.figure, x, y)
     print(f"wrote {table}\nwrote {plot}", file=sys.stderr)
     return _exit_code(count(results))
 
 
+def _sweep_axes(args: argparse.Namespace, plan_path: str, cases: list) -> tuple[str, str | None]:
+    from rig.testplan.plan import FIGURES
+    from rig.testplan.sweep import matrix_keys
+
+    keys = matrix_keys(cases)
+    if not keys:
+        raise ConfigError(f"{plan_path}: no matrix in these cases; nothing to sweep")
+    if args.figure not in FIGURES:
+        raise ConfigError(f"--figure: {args.figure} is not a figure a run reports")
+    x = args.x or keys[0]
+    y = None if args.y == "none" else (args.y or next((k for k in keys if k != x), None))
+    for key in filter(None, (x, y)):
+        if key not in keys:
+            raise ConfigError(f"--x/--y: {key} is not a matrix key of this plan ({', '.join(keys)})")
+    return x, y
+
+
 def _read_mapping(path: str) -> dict[str, Any]:
     import yaml
 
     try:
-        data = yaml.safe_load(Path(path).read_text())
+        data = yaml.load(Path(path).read_text(), Loader=StrictLoader)  # noqa: S506 - a SafeLoader subclass
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
     except yaml.YAMLError:
@@ -170,4 +183,7 @@ def _matrix(item: str) -> tuple[str, list[Any]]:
     key, sep, text = item.partition("=")
     if not sep or not key.strip() or not text.strip():
         raise ConfigError(f"--matrix {item!r}: expected KEY=V1,V2,..., e.g. plant.mass_kg=8,10,12")
-    return key.strip(), [yaml.safe_load(v) for v in text.split(",")]
+    try:
+        return key.strip(), [yaml.load(v, Loader=StrictLoader) for v in text.split(",")]  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError:
+        raise ConfigError(f"--matrix {item!r}: a value is not valid YAML; write plain values, e.g. 8,10,12") from None

@@ -34,7 +34,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from logs.summary import SUMMARY_KEYS
-from rig.config import ConfigError, Faults
+from rig.config import ConfigError, Faults, StrictLoader
 
 # Figures a criterion may test: the summary of every run, plus what the targets add.
 FIGURES = tuple(k for k in SUMMARY_KEYS if k != "trips") + ("wall_s", "frames_bad")
@@ -188,7 +188,7 @@ class Case:
 def load_plan(path: str | Path) -> Plan:
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=StrictLoader)  # noqa: S506 - a SafeLoader subclass
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read plan ({exc.strerror})") from None
     except yaml.YAMLError as exc:

@@ -62,7 +62,8 @@ def plot_sweep(path: str | Path, results: Sequence[CaseResult], figure: str, x: 
     if figure not in FIGURES:
         raise ConfigError(f"--figure: {figure} is not a figure a run reports")
     rest = [k for k in keys if k not in (x, y)]
-    values = {k: sorted({dict(r.matrix_values)[k] for r in results if k in dict(r.matrix_values)}) for k in keys}
+    values = {k: sorted({dict(r.matrix_values)[k] for r in results if k in dict(r.matrix_values)}, key=_order)
+              for k in keys}
     groups = list(itertools.product(*(values[k] for k in rest))) or [()]
     lookup = {tuple(dict(r.matrix_values).get(k) for k in keys): r for r in results}
 
@@ -119,6 +120,12 @@ def plot_sweep(path: str | Path, results: Sequence[CaseResult], figure: str, x: 
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def _order(value: Any) -> tuple[bool, Any]:
+    """Numbers in order, then anything else by its text (a plan's matrix may mix them: [0, 1e-5, null])."""
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return (not number, value if number else str(value))
 
 
 def _scale(figure: str) -> tuple[float, str]:

@@ -209,6 +209,36 @@ def test_a_case_that_cannot_run_is_an_error_not_a_crash(tmp_path: Path, capsys) 
     assert "shorter than the trajectory" in out and "plant.mass: unknown key" in out
 
 
+def test_sweep_reads_exponent_numbers_as_numbers(tmp_path: Path, capsys) -> None:
+    # YAML 1.1 reads 1e-5 as text: mixed with the 0 it made the plot's sort an internal error after every run.
+    table = tmp_path / "s.csv"
+    code = main(["sweep", PAPER_CONFIG, "--matrix", "plant.valve.dead_band_m=0,1e-5", "--y", "none",
+                 "--table", str(table), "--plot", str(tmp_path / "s.png"), "--out", str(tmp_path / "runs")])
+    assert code == 0, capsys.readouterr()
+    assert [float(r["plant.valve.dead_band_m"]) for r in csv.DictReader(table.open())] == [0.0, 1e-5]
+
+
+def test_a_plan_reads_exponent_numbers_and_refuses_a_key_twice(tmp_path: Path) -> None:
+    p = tmp_path / "p.yaml"
+    p.write_text(f"name: t\nconfig: {PAPER_CONFIG}\nscenarios:\n  - name: s\n    matrix: {{plant.valve.dead_band_m: [0, 1e-5]}}\n")
+    assert [v for _, v in expand(load_plan(p), p)[1].matrix_values] == [1e-5]
+    p.write_text(f"name: t\nname: u\nconfig: {PAPER_CONFIG}\nscenarios:\n  - name: s\n")
+    with pytest.raises(ConfigError, match="duplicate key 'name'"):
+        load_plan(p)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--figure", "nope"], "--figure: nope is not a figure"),
+    (["--x", "plant.bore_m"], "--x/--y: plant.bore_m is not a matrix key"),
+    (["--matrix", "plant.bore_m=[1,"], "--matrix 'plant.bore_m=[1,': a value is not valid YAML"),
+])
+def test_sweep_refuses_a_wrong_axis_before_it_runs_anything(tmp_path: Path, capsys, args: list[str], message: str) -> None:
+    code = main(["sweep", PAPER_CONFIG, "--matrix", "plant.mass_kg=8,12", *args, "--out", str(tmp_path / "runs")])
+    captured = capsys.readouterr()
+    assert code == 2 and message in captured.err
+    assert not (tmp_path / "runs").exists() and "passed" not in captured.out
+
+
 def test_sweep_of_a_config_writes_a_table_and_a_heatmap(tmp_path: Path, capsys) -> None:
     table, plot = tmp_path / "s.csv", tmp_path / "s.png"
     code = main(["sweep", PAPER_CONFIG, "--matrix", "emulator.plant.mass_kg=8,12", "--matrix",
