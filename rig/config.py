@@ -401,6 +401,7 @@ class Safety(_Section):
     braking_mps2: float = safety_limit(50.0, gt=0, le=1e4, ordinary_le=2000.0)
     following_error_m: float = safety_limit(0.05, gt=0, le=20)   # also below the soft-limit span (RigConfig)
     stale_cycles: int = safety_limit(10, ge=1, le=100_000)        # also at most 0.2 s of cycles (CROSS_ORDINARY)
+    # Unset: 0.3 bar to plant.supply_pa + 2 bar (8 bar at the paper's 6; RigConfig._pressure_range_from_supply).
     pressure_range_pa: tuple[PressureBound, PressureBound] = (0.3e5, 8.0e5)
     # The rig's consumer time for every device's heartbeat.
     heartbeat_timeout_s: float = safety_limit(0.3, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S, ordinary_le=1.0)
@@ -430,6 +431,9 @@ class Safety(_Section):
                 raise ValueError(f"{name}: {value:g} is {side} its ordinary bound {bound:g}, where the limit would "
                                  f"hardly ever trip; to allow it, name it: safety.widen=[{name}]")
         return self
+
+
+PRESSURE_RANGE_MARGIN_PA = 2.0e5   # above the supply: a closed chamber compressed by the load, a transmitter's overshoot
 
 
 @dataclass(frozen=True, slots=True)
@@ -598,6 +602,15 @@ class RigConfig(_Section):
     # What `rig commission` measured behind a calibration overlay (noise, fit residuals, dates,
     # device identities): carried into every log with the config, never read by the loop.
     commissioning: dict[str, Any] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _pressure_range_from_supply(self) -> RigConfig:
+        # A fixed 8 bar would trip a 10 bar rig's full chamber and refuse a 2 bar rig's config outright.
+        if "pressure_range_pa" not in self.safety.model_fields_set:
+            supply = self.plant.supply_pa
+            high = min(supply + PRESSURE_RANGE_MARGIN_PA, 3 * supply)
+            object.__setattr__(self, "safety", self.safety.model_copy(update={"pressure_range_pa": (0.3e5, high)}))
+        return self
 
     @model_validator(mode="after")
     def _limits_inside_cylinder(self) -> RigConfig:

@@ -87,3 +87,16 @@ def test_can_section_passes_python_can_keywords_through() -> None:
     config = load_config(None, ["can.interface=virtual", "can.channel=rig", "can.receive_own_messages=true"])
     kwargs = config.can.bus_kwargs()
     assert kwargs == {"interface": "virtual", "channel": "rig", "bitrate": 1_000_000, "receive_own_messages": True}
+
+
+
+@pytest.mark.parametrize("supply_pa, high_pa", [(6.0e5, 8.0e5), (10.0e5, 12.0e5), (2.0e5, 4.0e5)])
+def test_pressure_range_follows_the_supply_unless_set(tmp_path: Path, supply_pa: float, high_pa: float) -> None:
+    # A fixed 8 bar tripped a 10 bar rig's full chamber and refused a 2 bar rig's config (ordinary bound 3 x supply).
+    config = load_config(CONFIGS / "paper.yaml", [f"plant.supply_pa={supply_pa}"])
+    assert config.safety.pressure_range_pa == pytest.approx((0.3e5, high_pa))
+    resolved = tmp_path / "resolved.yaml"   # as every log carries it
+    resolved.write_text(config_to_yaml(config))
+    assert load_config(resolved).safety.pressure_range_pa == config.safety.pressure_range_pa
+    chosen = load_config(CONFIGS / "paper.yaml", [f"plant.supply_pa={supply_pa}", "safety.pressure_range_pa=[0.5e5,3.5e5]"])
+    assert chosen.safety.pressure_range_pa == (0.5e5, 3.5e5)
