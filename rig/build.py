@@ -157,6 +157,9 @@ def _largest(scalar: float, profile: list | None) -> float:
 
 def estimator_params(config: cfg.RigConfig) -> EstimatorParams:
     e = config.estimator
+    if e.bandwidth_rad_s * config.loop.period_s >= 1.0:
+        raise ConfigError(f"estimator.bandwidth_rad_s: {e.bandwidth_rad_s:g} rad/s must be below 1 / loop.period_s "
+                          f"= {1.0 / config.loop.period_s:g} rad/s")
     try:
         return EstimatorParams(kind=e.kind, sample_period_s=config.loop.period_s,
                                bandwidth_rad_s=e.bandwidth_rad_s, window=e.window)

@@ -100,3 +100,10 @@ def test_pressure_range_follows_the_supply_unless_set(tmp_path: Path, supply_pa:
     assert load_config(resolved).safety.pressure_range_pa == config.safety.pressure_range_pa
     chosen = load_config(CONFIGS / "paper.yaml", [f"plant.supply_pa={supply_pa}", "safety.pressure_range_pa=[0.5e5,3.5e5]"])
     assert chosen.safety.pressure_range_pa == (0.5e5, 3.5e5)
+
+
+def test_estimator_too_fast_for_the_loop_names_both_keys() -> None:
+    from rig.build import estimator_params
+
+    with pytest.raises(ConfigError, match=r"^estimator.bandwidth_rad_s: 150 rad/s must be below 1 / loop.period_s = 100"):
+        estimator_params(load_config(CONFIGS / "paper.yaml", ["loop.period_s=0.01"]))
