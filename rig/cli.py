@@ -246,12 +246,17 @@ def _json_default(value: Any) -> Any:
 def _simulate(args: argparse.Namespace) -> int:
     from rig.config import load_config
     from rig.log_target import prepare_log_path, wants_log
+    from rig.loop import StopRequest
+    from rig.process import stop_on_signals
     from rig.simulate import simulate
 
     config = load_config(args.config, args.overrides, args.calibration)
     _warn_widened(config)
     path = prepare_log_path(config, "simulate", args.log) if wants_log(config, args.log, args.no_log) else None
-    outcome = simulate(config, write_log=False)
+    stop = StopRequest()
+    # Ctrl-C ends the run as rig run's e-stop (exit 1), and what was simulated is still logged and summed up.
+    with stop_on_signals(lambda name: stop.request(f"e-stop: {name}"), restore=False):
+        outcome = simulate(config, write_log=False, stop=stop)
     log_error = _write_simulation_log(config, outcome, path) if path is not None else None
     _print_summary(outcome.summary, args.json)
     if outcome.trip:

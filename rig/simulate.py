@@ -8,13 +8,17 @@ from pathlib import Path
 from rig import build
 from rig.clock import SimulatedClock
 from rig.config import RigConfig
-from rig.loop import LoopResult
+from rig.loop import LoopResult, StopRequest
 from rig.outcome import RunOutcome, summarize_run
 
 
-def simulate(config: RigConfig, log_path: str | Path | None = None, write_log: bool = False) -> RunOutcome:
-    """Run the configured case on the model; the returned summary has the keys of `rig run --json`."""
-    loop = build.rig_loop(config, build.simulated_rig(config), SimulatedClock())
+def simulate(config: RigConfig, log_path: str | Path | None = None, write_log: bool = False,
+             stop: StopRequest | None = None) -> RunOutcome:
+    """Run the configured case on the model; the returned summary has the keys of `rig run --json`.
+
+    stop: polled once per cycle (the command line sets it on Ctrl-C: the run ends as an e-stop, as
+    `rig run` does, and its summary and log are kept)."""
+    loop = build.rig_loop(config, build.simulated_rig(config), SimulatedClock(), stop=stop)
     wall_start = time.perf_counter()
     result = loop.run()
     wall_s = time.perf_counter() - wall_start

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
+
+from logs.reader import read_run
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = str(ROOT / "configs" / "paper.yaml")
@@ -66,6 +70,24 @@ def test_bus_without_its_subcommand_is_a_usage_error_on_stderr() -> None:
     done = rig("bus")
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.strip().splitlines()[-1] == "rig bus: error: the following arguments are required: scan"
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_a_simulation_as_an_e_stop_and_keeps_its_log(tmp_path: Path) -> None:
+    # It lost everything: the records were in memory and the log is written at the end.
+    log = tmp_path / "long.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "simulate", PAPER, "--json", "--log", str(log),
+                             "--set", "trajectory.duration_s=3000", "--set", "trajectory.period_s=6000"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    time.sleep(6.0)                        # imports done, well inside the run (minutes of simulated time)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert "TRIP: e-stop: SIGINT" in err
+    summary = json.loads(out)
+    assert 0 < summary["cycles"] < 3_000_001
+    run = read_run(log)
+    assert run.complete and len(run.cycles["t_s"]) == summary["cycles"]
 
 
 def test_trip_exits_non_zero_with_the_reason() -> None:
