@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import selectors
 import subprocess
 import sys
@@ -98,17 +99,28 @@ def timing_stall(log: Path, max_age_s: float, period_s: float = 1e-3, count_skip
     """Why a run's timing was not the loop's own (a stalled CPU), or None when it ran on time.
 
     Stalled: a slot skipped after a late wake-up (when count_skips), or an encoder frame
-    older than max_age_s when a cycle used it (the emulator or the loop was held up).
+    older than max_age_s when a cycle used it (the emulator or the loop was held up). Every cycle
+    that commanded the valve counts, the approach move's too: a run can trip before tracking starts.
     """
     from logs.reader import read_run
     from logs.record import LoopState
 
     run = read_run(log)
-    tracking = run.cycles["state"] == int(LoopState.RUN)
+    tracking = np.isin(run.cycles["state"], (int(LoopState.APPROACH), int(LoopState.RUN)))
     t, age = run.cycles["t_s"][tracking], run.cycles["age_encoder_s"][tracking]
     skipped = int(np.sum(np.round(np.diff(t) / period_s) - 1)) if t.size > 1 else 0
     if count_skips and skipped:
         return f"{skipped} slot(s) skipped after late wake-ups"
     if age.size and np.nanmax(age) > max_age_s:
         return f"encoder frame {np.nanmax(age) * 1e3:.1f} ms old at t = {t[np.nanargmax(age)]:.3f} s"
+    return None
+
+
+def emulator_fell_behind(emulator_output: str) -> str | None:
+    """The emulator's own word that it was held up: SYNCs it found too old to answer (its summary line).
+
+    Before tracking (arming waits 2 s for fresh sensors) the run's log holds no cycle to judge by."""
+    match = re.search(r"(\d+) too stale to answer", emulator_output)
+    if match and int(match.group(1)) > 0:
+        return f"the emulator skipped {match.group(1)} SYNCs that waited too long (held up)"
     return None

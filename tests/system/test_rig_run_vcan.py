@@ -16,7 +16,16 @@ import pytest
 from logs.reader import read_run
 from logs.record import LoopState
 from rig.config import load_config
-from tests.system.rig_processes import ROOT, HostProcesses, overrides, run_rig, start_emulator, stop, timing_stall
+from tests.system.rig_processes import (
+    ROOT,
+    HostProcesses,
+    emulator_fell_behind,
+    overrides,
+    run_rig,
+    start_emulator,
+    stop,
+    timing_stall,
+)
 
 pytestmark = [pytest.mark.system, pytest.mark.vcan]
 
@@ -30,12 +39,14 @@ ATTEMPTS = 3
 
 
 def run_once(log: Path):
+    """The run's result and the emulator's output (its summary says whether it fell behind)."""
     host = HostProcesses()
     emulator = start_emulator(host, VCAN_CONFIG, *overrides(SLOW_GUEST), ready_timeout_s=120)
     try:
-        return run_rig(host, log, *overrides(SLOW_GUEST), "--quiet", config=VCAN_CONFIG, timeout_s=300)
+        result = run_rig(host, log, *overrides(SLOW_GUEST), "--quiet", config=VCAN_CONFIG, timeout_s=300)
     finally:
-        stop(emulator)
+        out, _ = stop(emulator)
+    return result, out
 
 
 def test_rig_run_over_vcan(tmp_path: Path) -> None:
@@ -50,10 +61,11 @@ def test_rig_run_over_vcan(tmp_path: Path) -> None:
     stalled = []
     for attempt in range(ATTEMPTS):
         log = tmp_path / f"vcan{attempt}.mcap"
-        result = run_once(log)
+        result, emulator_output = run_once(log)
         if result.returncode == 0:
             break
-        stall = timing_stall(log, max_age_s=GUEST_STALL_S, period_s=0.004, count_skips=False)
+        stall = (timing_stall(log, max_age_s=GUEST_STALL_S, period_s=0.004, count_skips=False)
+                 or emulator_fell_behind(emulator_output))
         assert stall is not None, result.stderr
         stalled.append(f"{result.stderr.strip().splitlines()[-1]} after {stall}")
     else:
