@@ -67,7 +67,9 @@ def case_config(case: Case, target: str) -> RigConfig:
             overrides[1:1] = [override("loop.realtime.enabled", False),
                               override("safety.widen", ["heartbeat_timeout_s"]),
                               override("safety.heartbeat_timeout_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S),
-                              override("emulator.heartbeat_timeout_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S)]
+                              override("emulator.heartbeat_timeout_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S),
+                              # bring-up writes this into the valves' 0x1016, replacing the emulator's own timeout
+                              override("devices.consumer_heartbeat_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S)]
     config = load_config(case.config_path, overrides)
     if case.duration_s is not None:
         hold = case.duration_s - config.trajectory.duration_s
