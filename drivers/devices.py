@@ -259,6 +259,9 @@ class ValveAmplifier(_SyncAnswers[ValveStatusMeasurement]):
 
 
 # -- SYNC, NMT, heartbeat --------------------------------------------------------------
+ANSWER_WINDOW_S = 1.0   # counter_at: a frame this long after the last SYNC answers none
+
+
 class SyncProducer:
     """SYNC with the CiA 301 counter (1..240). The loop calls send() at the start of each cycle."""
 
@@ -285,7 +288,9 @@ class SyncProducer:
         it arrived before the SYNC before the last, or carries no receive time."""
         (before_last_s, before_last), (last_s, last) = self._sent
         if timestamp_s >= last_s:
-            return last
+            # Seconds after it: no answer to it, or a bus whose timestamps are on another clock
+            # (then nothing counts as fresh and the run trips on staleness, never on old data).
+            return last if timestamp_s - last_s < ANSWER_WINDOW_S else 0
         if timestamp_s >= before_last_s:
             return before_last
         return 0

@@ -45,6 +45,7 @@ def test_a_frame_answers_the_last_sync_sent_before_it_arrived(protocol: CanProto
     assert sync.counter_at(100.0005) == first            # received before the second SYNC went out
     assert sync.counter_at(99.9) == 0                     # older than both: an answer to a SYNC long gone
     assert sync.counter_at(0.0) == 0                      # a bus that gives no receive time
+    assert sync.counter_at(100.001 + 5.0) == 0            # a bus whose timestamps run on another clock
 
 
 def test_the_short_frame_is_refused_unless_the_device_is_declared_without_counter(protocol: CanProtocol) -> None:
