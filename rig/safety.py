@@ -29,10 +29,14 @@ class SafetySupervisor:
         self.limits = limits
         self._stale_position = 0
         self._stale_pressure = 0
+        self._returning_from: float | None = None   # armed outside the soft limits: where it started
+        self._seen_position = False
 
     def reset(self) -> None:
         self._stale_position = 0
         self._stale_pressure = 0
+        self._returning_from = None
+        self._seen_position = False
 
     def refuse_trajectory(self, trajectory: Trajectory, samples: int = 2001) -> str | None:
         """Check the whole reference against the soft limits before the valve moves."""
@@ -79,6 +83,21 @@ class SafetySupervisor:
         if math.isnan(x):
             return None
         stop_at = x + v * abs(v) / (2.0 * self.limits.braking_mps2) if not math.isnan(v) else x
+        if not self._seen_position:
+            # Resting on an end stop beyond a soft limit (commissioning leaves a margin to the stops) is
+            # where a rig often starts: the approach may bring it back in, but never move it further out.
+            self._seen_position = True
+            if x < lo - tol or x > hi + tol:
+                self._returning_from = x
+        if self._returning_from is not None:
+            if lo - tol <= x <= hi + tol:
+                self._returning_from = None          # back inside: the ordinary rule from here on
+            else:
+                start = self._returning_from
+                if (stop_at < start - tol) if start < lo else (stop_at > start + tol):
+                    return (f"soft limit: started outside [{lo:g}, {hi:g}] at {start:+.4f} m and would stop further "
+                            f"out, at {stop_at:+.4f} m ({x:+.4f} m at {v:+.3f} m/s)")
+                return None
         if stop_at < lo - tol or stop_at > hi + tol:
             return (
                 f"soft limit: position {x:+.4f} m at {v:+.3f} m/s would stop at {stop_at:+.4f} m, "

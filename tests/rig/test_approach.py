@@ -101,3 +101,11 @@ def test_simulate_approaches_from_an_initial_state_away_from_the_start() -> None
     assert summary["cycles"] == 2001 and summary["max_abs_error_m"] < 6e-3   # tracking as from rest at -0.5 m
     at_start = simulate(load_config(PAPER)).summary
     assert at_start["approach"] is None
+
+
+def test_a_piston_resting_on_its_end_stop_beyond_the_soft_limits_approaches() -> None:
+    # Commissioned soft limits keep a margin to the stops; the paper's piston starts on its -0.5 m stop.
+    outcome = simulate(load_config(PAPER, ["safety.soft_limits_m=[-0.47,0.47]", "trajectory.amplitude_m=0.4"]))
+    assert outcome.trip is None, outcome.trip
+    assert outcome.summary["approach"]["from_m"] == pytest.approx(-0.5)
+    assert outcome.summary["approach"]["to_m"] == pytest.approx(-0.4)

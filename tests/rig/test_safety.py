@@ -62,3 +62,27 @@ def test_refuse_trajectory_outside_limits() -> None:
     assert supervisor.refuse_trajectory(RampTrajectory(duration_s=1.0, speed_mps=0.3)) is None
     reason = supervisor.refuse_trajectory(RampTrajectory(duration_s=1.0, speed_mps=0.5))
     assert reason is not None and "outside safety.soft_limits_m" in reason
+
+
+def test_armed_outside_the_soft_limits_it_may_only_come_back_in() -> None:
+    # After commissioning the soft limits sit inside the end stops: a piston resting on a stop starts outside them.
+    supervisor = SafetySupervisor(LIMITS)
+    ref = Reference(-0.45, 0.0, 0.0, 0.0)
+    assert supervisor.check(State(-0.45, 0.0, 4e5, 4e5), ref, True, True, True) is None       # at rest outside
+    assert supervisor.check(State(-0.44, 0.3, 4e5, 4e5), ref, True, True, True) is None       # coming back in
+    reason = supervisor.check(State(-0.452, -0.1, 4e5, 4e5), ref, True, True, True)
+    assert reason is not None and "started outside [-0.4, 0.4] at -0.4500 m" in reason         # further out: trip
+
+
+def test_once_back_inside_the_ordinary_rule_holds() -> None:
+    supervisor = SafetySupervisor(LIMITS)
+    assert supervisor.check(State(0.45, -0.2, 4e5, 4e5), Reference(0.45, 0, 0, 0), True, True, True) is None
+    assert supervisor.check(State(0.39, -0.2, 4e5, 4e5), Reference(0.39, 0, 0, 0), True, True, True) is None
+    reason = supervisor.check(State(0.41, 0.1, 4e5, 4e5), Reference(0.41, 0, 0, 0), True, True, True)
+    assert reason is not None and reason.startswith("soft limit: position +0.4100 m")
+
+
+def test_leaving_the_soft_limits_mid_run_trips_as_before() -> None:
+    supervisor = SafetySupervisor(LIMITS)
+    assert supervisor.check(State(0.0, 0.0, 4e5, 4e5), REF, True, True, True) is None
+    assert supervisor.check(State(0.401 + LIMITS.limit_tolerance_m, 0.0, 4e5, 4e5), REF, True, True, True) is not None
