@@ -275,7 +275,7 @@ def simulated_rig(config: cfg.RigConfig, duration_s: float | None = None) -> Sim
 def expected_substeps(config: cfg.RigConfig, duration_s: float | None = None) -> int:
     """RK4 substeps a run of the configured case will take (the plant's share of its cost)."""
     period = config.loop.period_s
-    seconds = duration_s if duration_s is not None else config.trajectory.duration_s + config.trajectory.hold_s
+    seconds = duration_s if duration_s is not None else config.trajectory.length_s() + config.trajectory.hold_s
     return math.ceil(seconds / period + 10) * max(1, math.ceil(period / config.simulate.substep_s - 1e-9))
 
 

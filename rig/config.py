@@ -332,6 +332,13 @@ class Trajectory(_Section):
     hold_s: float = Field(0.0, ge=0, le=MAX_RUN_S)       # run on after the trajectory ends, holding its end
     approach: Approach = Approach()
 
+    def length_s(self) -> float:
+        """How long the trajectory runs: duration_s, or for segments the sum of theirs (the run-length checks)."""
+        if self.kind != "segments":
+            return self.duration_s
+        durations = [seg.get("duration_s") for seg in self.segments]
+        return float(sum(d for d in durations if isinstance(d, (int, float)) and not isinstance(d, bool) and d > 0))
+
 
 # -------------------------------------------------------------- loop, safety, bus
 
@@ -649,9 +656,12 @@ class RigConfig(_Section):
         if self.trajectory.kind != "segments" and self.trajectory.duration_s < period:
             raise ValueError(f"trajectory.duration_s: {self.trajectory.duration_s:g} s is shorter than one "
                              f"loop.period_s ({period:g} s)")
-        run_s = self.trajectory.duration_s + self.trajectory.hold_s
+        run_s = self.trajectory.length_s() + self.trajectory.hold_s
+        key = "trajectory.segments" if self.trajectory.kind == "segments" else "trajectory.duration_s"
+        if run_s > MAX_RUN_S:
+            raise ValueError(f"{key}: {run_s:g} s (with hold_s) is longer than a run may be ({MAX_RUN_S:g} s)")
         if run_s / period > MAX_RUN_CYCLES:
-            raise ValueError(f"trajectory.duration_s: {run_s:g} s (with hold_s) at loop.period_s {period:g} s is "
+            raise ValueError(f"{key}: {run_s:g} s (with hold_s) at loop.period_s {period:g} s is "
                              f"{run_s / period:.3g} cycles, more than the {MAX_RUN_CYCLES:.0e} a run may hold in memory (about 1 KB each)")
         return self
 

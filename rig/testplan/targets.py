@@ -72,10 +72,10 @@ def case_config(case: Case, target: str) -> RigConfig:
                               override("devices.consumer_heartbeat_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S)]
     config = load_config(case.config_path, overrides)
     if case.duration_s is not None:
-        hold = case.duration_s - config.trajectory.duration_s
+        hold = case.duration_s - config.trajectory.length_s()
         if hold < -1e-12:
             raise ConfigError(f"scenario {case.scenario}: duration_s {case.duration_s:g} s is shorter than the "
-                              f"trajectory ({config.trajectory.duration_s:g} s)")
+                              f"trajectory ({config.trajectory.length_s():g} s)")
         config = load_config(case.config_path, overrides + [override("trajectory.hold_s", max(hold, 0.0))])
     return config
 

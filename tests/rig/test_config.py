@@ -107,3 +107,13 @@ def test_estimator_too_fast_for_the_loop_names_both_keys() -> None:
 
     with pytest.raises(ConfigError, match=r"^estimator.bandwidth_rad_s: 150 rad/s must be below 1 / loop.period_s = 100"):
         estimator_params(load_config(CONFIGS / "paper.yaml", ["loop.period_s=0.01"]))
+
+
+def test_segments_count_towards_the_run_length_limits() -> None:
+    # The checks read trajectory.duration_s (2 s by default) and let a segments run of 1e9 s go on until killed.
+    segments = "trajectory.segments=[{kind: point_to_point, start_m: -0.5, end_m: 0.2, duration_s: %g}, {kind: hold, duration_s: 1}]"
+    assert "trajectory.segments: 1e+09 s (with hold_s) is longer than a run may be" in error_of(
+        ["trajectory.kind=segments", segments % 1e9])
+    assert "more than the 4e+06 a run may hold in memory" in error_of(["trajectory.kind=segments", segments % 5000])
+    config = load_config(CONFIGS / "paper.yaml", ["trajectory.kind=segments", segments % 2.5])
+    assert config.trajectory.length_s() == 3.5
