@@ -10,6 +10,7 @@ reached, so the rig can check soft limits before it starts.
 from __future__ import annotations
 
 import bisect
+import inspect
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -266,6 +267,10 @@ def _viscous_per_mass(params: dict[str, Any]) -> float:
 
 def _piece(kind: str, params: Mapping[str, Any]) -> _Piece:
     params = dict(params)
+    takes = _parameters(kind)
+    unknown = sorted(set(params) - takes)
+    if takes and unknown:
+        raise ValueError(f"{kind}: unknown parameter {unknown[0]!r} (it takes {', '.join(sorted(takes))})")
     try:
         if kind == "cosine":
             # The paper: theta1 = -0.5 cos(0.5 pi t), 0 <= t <= 2.
@@ -281,6 +286,15 @@ def _piece(kind: str, params: Mapping[str, Any]) -> _Piece:
     except TypeError as error:
         raise ValueError(f"bad parameters for a {kind} trajectory: {error}") from None
     raise ValueError(f"unknown trajectory kind {kind!r}; valid: {', '.join(TRAJECTORY_KINDS)}")
+
+
+def _parameters(kind: str) -> set[str]:
+    """The keyword parameters a kind takes (empty for a kind not built here)."""
+    cls = {"cosine": Sinusoid, "sine": Sinusoid, "point_to_point": Quintic, "hold": Hold}.get(kind)
+    if cls is None:
+        return set()
+    names = set(inspect.signature(cls).parameters)
+    return names - {"phase_rad"} if kind == "cosine" else names
 
 
 TRAJECTORY_KINDS = ("cosine", "point_to_point", "sine", "hold", "segments")
@@ -341,5 +355,8 @@ def build_trajectory(kind: str, **params: Any) -> PieceTrajectory:
             spec.setdefault("start_m", pieces[-1].end_m)
         if pieces and sub_kind == "hold":
             spec.setdefault("position_m", pieces[-1].end_m)
-        pieces.append(_piece(sub_kind, spec))
+        try:
+            pieces.append(_piece(sub_kind, spec))
+        except ValueError as error:
+            raise ValueError(f"segment {index}: {error}") from None
     return PieceTrajectory(pieces, viscous_per_mass)

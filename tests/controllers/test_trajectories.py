@@ -97,8 +97,11 @@ def test_bad_trajectories_are_refused():
             {"kind": "point_to_point", "start_m": 0.1, "end_m": 0.2, "duration_s": 1.0}])
     with pytest.raises(ValueError, match="unknown trajectory kind"):
         build_trajectory("spiral")
-    with pytest.raises(ValueError, match="bad parameters"):
+    with pytest.raises(ValueError, match=r"sine: unknown parameter 'amplitude' \(it takes amplitude_m, "):
         build_trajectory("sine", amplitude=0.1)
+    with pytest.raises(ValueError, match=r"^segment 1: hold: unknown parameter 'position' \(it takes duration_s, position_m\)"):
+        build_trajectory("segments", segments=[{"kind": "point_to_point", "start_m": 0.0, "end_m": 0.1, "duration_s": 1.0},
+                                               {"kind": "hold", "position": 0.1, "duration_s": 1.0}])
     with pytest.raises(ValueError, match="positive"):
         build_trajectory("point_to_point", start_m=0.0, end_m=1.0, duration_s=-1.0)
 
