@@ -611,6 +611,17 @@ class RigConfig(_Section):
     commissioning: dict[str, Any] = Field(default_factory=dict)
 
     @model_validator(mode="after")
+    def _one_valve_layout(self) -> RigConfig:
+        # The valves the controller drives are the plant's: a different true layout is no plant mismatch but
+        # another rig (the setpoint frames would not fit its valves).
+        true_valve = self.emulator.plant.get("valve")
+        layout = true_valve.get("layout") if isinstance(true_valve, dict) else None
+        if layout is not None and layout != self.plant.valve.layout:
+            raise ValueError(f"emulator.plant.valve.layout: {layout} differs from plant.valve.layout "
+                             f"({self.plant.valve.layout}); set plant.valve.layout, the one layout both share")
+        return self
+
+    @model_validator(mode="after")
     def _pressure_range_from_supply(self) -> RigConfig:
         # A fixed 8 bar would trip a 10 bar rig's full chamber and refuse a 2 bar rig's config outright.
         if "pressure_range_pa" not in self.safety.model_fields_set:

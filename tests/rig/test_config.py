@@ -117,3 +117,10 @@ def test_segments_count_towards_the_run_length_limits() -> None:
     assert "more than the 4e+06 a run may hold in memory" in error_of(["trajectory.kind=segments", segments % 5000])
     config = load_config(CONFIGS / "paper.yaml", ["trajectory.kind=segments", segments % 2.5])
     assert config.trajectory.length_s() == 3.5
+
+
+def test_the_true_plant_keeps_the_rigs_valve_layout() -> None:
+    # It was an internal error in the first cycle (the plant wants two setpoints, the five-port law sends one).
+    assert error_of(["emulator.plant.valve.layout=two_three_port"]).startswith(
+        "emulator.plant.valve.layout: two_three_port differs from plant.valve.layout (five_port)")
+    load_config(CONFIGS / "paper.yaml", ["emulator.plant.valve.layout=five_port"])
