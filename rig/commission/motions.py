@@ -8,8 +8,11 @@ what it came for; its Command says so (`Command.finished`), the loop then stops 
 the valve goes to its safe position as after any run. `outcome` says why a motion
 gave up ("reversed", "travel", ...); None means it ended as planned.
 
-Spool commands are written as openings relative to the valve's null (what a law
-wants); `ValveModel.command` adds the null offset and dead band known so far.
+A motion says the flow opening it wants (relative to the valve's null, what a law
+wants); the base turns it into each valve's command with `ValveModel.command` (the null
+offset and dead band known so far). Two 3-port valves get the opening and its mirror
+(B exhausts while A fills), each compensated: mirroring A's *command* gave B twice the
+null offset the wrong way.
 """
 
 from __future__ import annotations
@@ -43,9 +46,14 @@ class ValveModel:
 class Motion:
     """Base: a controller and its own trajectory; subclasses implement spool(t, state)."""
 
-    def __init__(self, layout: ValveLayout, duration_s: float) -> None:
+    def __init__(self, layout: ValveLayout, duration_s: float, valve: ValveModel | None = None,
+                 b_command_m: float | None = None) -> None:
+        """b_command_m: two-valve rigs, valve B held at this command instead of mirroring A (the null
+        search pins the piston on its stop with chamber B while valve A's edges are found)."""
         self.layout = layout
         self.duration_s = duration_s
+        self.valve = valve if valve is not None else ValveModel()   # zero: raw commands (an unknown valve)
+        self.b_command_m = b_command_m
         self.finished = False
         self.outcome: str | None = None
         self.marks: list[tuple[float, str]] = []
@@ -60,18 +68,17 @@ class Motion:
         pass
 
     def update(self, t: float, state: State, reference: Reference) -> Command:
-        if self.finished:
-            u = self.rest_command()
-        else:
-            u = self.spool(t, state)
+        opening = self.rest_opening() if self.finished else self.opening(t, state)
         if self.layout is ValveLayout.FIVE_PORT:
-            return Command((u,), finished=self.finished)
-        return Command((u, -u), finished=self.finished)
+            return Command((self.valve.command(opening),), finished=self.finished)
+        b = self.valve.command(-opening) if self.b_command_m is None else self.b_command_m
+        return Command((self.valve.command(opening), b), finished=self.finished)
 
-    def spool(self, t: float, state: State) -> float:
+    def opening(self, t: float, state: State) -> float:
+        """The flow opening wanted now [m] (valve A's; B gets its mirror)."""
         raise NotImplementedError
 
-    def rest_command(self) -> float:
+    def rest_opening(self) -> float:
         return 0.0
 
     def finish(self, t: float, outcome: str | None = None) -> None:
@@ -87,15 +94,11 @@ class Hold(Motion):
     """The valve at its null for a while (pressures frozen, the piston at rest)."""
 
     def __init__(self, layout: ValveLayout, valve: ValveModel, duration_s: float) -> None:
-        super().__init__(layout, duration_s)
-        self.valve = valve
+        super().__init__(layout, duration_s, valve)
 
-    def spool(self, t: float, state: State) -> float:
+    def opening(self, t: float, state: State) -> float:
         self.follow_measured(state)
-        return self.valve.command(0.0)
-
-    def rest_command(self) -> float:
-        return self.valve.command(0.0)
+        return 0.0
 
 
 class Ramp(Motion):
@@ -119,10 +122,9 @@ class Ramp(Motion):
                  kp: float = 1.0e-4, ki: float = 1.0e-3, opening_limit_m: float = 4e-4,
                  stall_s: float = 0.3, stall_motion_m: float = 2e-4, settle_m: float = 2e-3,
                  reverse_m: float = 5e-3, reverse_opening_m: float = 3e-4) -> None:
-        super().__init__(layout, duration_s)
+        super().__init__(layout, duration_s, valve)
         if target_m is None and direction == 0.0:
             raise ValueError("a ramp needs a target or a direction")
-        self.valve = valve
         self.speed = abs(speed_mps)
         self.areas = areas_m2
         self.stop_force = stop_force_n
@@ -144,11 +146,11 @@ class Ramp(Motion):
         self._t_last: float | None = None
         self._against_since: float | None = None
 
-    def spool(self, t: float, state: State) -> float:
+    def opening(self, t: float, state: State) -> float:
         x = state.x1
         self.follow_measured(state)
         if math.isnan(x) or math.isnan(state.x2):
-            return self.valve.command(0.0)
+            return 0.0
         if math.isnan(self.start_m):
             self.start_m = x
             if self.target is not None:
@@ -157,14 +159,14 @@ class Ramp(Motion):
         self._t_last = t
         self._watch(t, state)
         if self.finished:
-            return self.valve.command(0.0)
+            return 0.0
         v_ref = self.direction * self._speed_now(x)
         self._reference = Reference(x, v_ref, 0.0, 0.0)   # the log shows the speed asked for
         error = v_ref - state.x2
         limit = self.opening_limit
         self._integral = max(-limit, min(limit, self._integral + self.ki * error * dt))
         self.opening_m = max(-limit, min(limit, self._integral + self.kp * error))
-        return self.valve.command(self.opening_m)
+        return self.opening_m
 
     def _speed_now(self, x: float) -> float:
         if self.target is None:
@@ -203,8 +205,6 @@ class Ramp(Motion):
                 self.stall_position_m = x
                 self.finish(t)
 
-    def rest_command(self) -> float:
-        return self.valve.command(0.0)
 
 
 class Staircase(Motion):
@@ -217,10 +217,10 @@ class Staircase(Motion):
 
     def __init__(self, layout: ValveLayout, levels: list[float], dwell_s: float, settle_s: float,
                  rate_threshold_pas: float, sign: float, stop_after_active: int = 4,
-                 rest_command_m: float = 0.0) -> None:
+                 rest_command_m: float = 0.0, b_command_m: float | None = None) -> None:
         if not levels:
             raise ValueError("a staircase needs at least one level")
-        super().__init__(layout, duration_s=dwell_s * len(levels) + 0.05)
+        super().__init__(layout, duration_s=dwell_s * len(levels) + 0.05, b_command_m=b_command_m)
         self.levels = levels
         self.dwell = dwell_s
         self.settle = settle_s
@@ -235,7 +235,7 @@ class Staircase(Motion):
         self._level_start: float | None = None
         self._active = 0
 
-    def spool(self, t: float, state: State) -> float:
+    def opening(self, t: float, state: State) -> float:
         self.follow_measured(state)
         if self._level_start is None:
             self._level_start = t
@@ -261,7 +261,7 @@ class Staircase(Motion):
         elif self._index >= len(self.levels):
             self.finish(self._level_start or 0.0, "exhausted")
 
-    def rest_command(self) -> float:
+    def rest_opening(self) -> float:
         return self.rest
 
 
@@ -269,20 +269,20 @@ class FillChamberA(Motion):
     """A fixed command until chamber A reaches `target_pa` (or `timeout_s`), then `rest_command_m`."""
 
     def __init__(self, layout: ValveLayout, command_m: float, target_pa: float, timeout_s: float,
-                 rest_command_m: float) -> None:
-        super().__init__(layout, duration_s=timeout_s)
+                 rest_command_m: float, b_command_m: float | None = None) -> None:
+        super().__init__(layout, duration_s=timeout_s, b_command_m=b_command_m)
         self.command = command_m
         self.target = target_pa
         self.rest = rest_command_m
 
-    def spool(self, t: float, state: State) -> float:
+    def opening(self, t: float, state: State) -> float:
         self.follow_measured(state)
         if state.x3 >= self.target:
             self.finish(t)
             return self.rest
         return self.command
 
-    def rest_command(self) -> float:
+    def rest_opening(self) -> float:
         return self.rest
 
 
@@ -295,9 +295,8 @@ class ConstantOpening(Motion):
 
     def __init__(self, layout: ValveLayout, valve: ValveModel, opening_m: float, travel_m: float,
                  timeout_s: float, coast_s: float = 0.3) -> None:
-        super().__init__(layout, duration_s=timeout_s + coast_s)
-        self.valve = valve
-        self.opening = opening_m
+        super().__init__(layout, duration_s=timeout_s + coast_s, valve=valve)
+        self.opening_m = opening_m
         self.travel = travel_m
         self.timeout = timeout_s
         self.coast = coast_s
@@ -305,7 +304,7 @@ class ConstantOpening(Motion):
         self.moved_at_s: float | None = None
         self._closed_at: float | None = None
 
-    def spool(self, t: float, state: State) -> float:
+    def opening(self, t: float, state: State) -> float:
         self.follow_measured(state)
         x = state.x1
         if math.isnan(self.start_m) and not math.isnan(x):
@@ -321,11 +320,8 @@ class ConstantOpening(Motion):
         if self._closed_at is not None:
             if t - self._closed_at >= self.coast:
                 self.finish(t, None if self.moved_at_s is not None else "timeout")
-            return self.valve.command(0.0)
-        return self.valve.command(self.opening)
-
-    def rest_command(self) -> float:
-        return self.valve.command(0.0)
+            return 0.0
+        return self.opening_m
 
 
 def _slope(samples: list[tuple[float, float]]) -> float:

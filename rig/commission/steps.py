@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.types import ValveLayout
 from logs.record import LoopState
 from rig import build
 from rig.commission import identify
@@ -368,7 +369,11 @@ def step_valve(session: Session, settings: Settings) -> StepResult:
     step = settings.valve_step * max_spool
     reach = settings.valve_range * max_spool
     up_levels = list(np.arange(-reach, reach + step / 2, step))
-    up = Staircase(session.layout, up_levels, settings.valve_dwell_s, settings.valve_settle_s, threshold, +1.0)
+    # Two 3-port valves: valve B fills chamber B meanwhile, so the piston stays on the stop while valve A's
+    # edges are found (B mirroring A's levels would move it off at B's own edges and bend chamber A's rate).
+    pin_b = reach if session.layout is not ValveLayout.FIVE_PORT else None
+    up = Staircase(session.layout, up_levels, settings.valve_dwell_s, settings.valve_settle_s, threshold, +1.0,
+                   b_command_m=pin_b)
     run_up = session.run_motion("valve", "null-up", up, soft_limits_m=_wide_limits(config))
     _check(run_up, "valve")
     upper = identify.band_edge(up.rates, +1.0, threshold) if up.completed else None
@@ -384,11 +389,13 @@ def step_valve(session: Session, settings: Settings) -> StepResult:
                               "no supply at the valve, or a null offset beyond commissioning.settings.valve_range")
     # Chamber A to mid pressure first: its exhaust flow (the lower edge) grows with its pressure.
     mid = 0.5 * (config.plant.supply_pa + config.plant.exhaust_pa)
-    fill = FillChamberA(session.layout, upper + 0.05 * max_spool, mid, timeout_s=2.0, rest_command_m=upper - step)
+    fill = FillChamberA(session.layout, upper + 0.05 * max_spool, mid, timeout_s=2.0, rest_command_m=upper - step,
+                        b_command_m=pin_b)
     _check(session.run_motion("valve", "fill-a", fill, soft_limits_m=_wide_limits(config)), "valve")
     top = upper - step
     down_levels = list(np.arange(top, -reach - step / 2, -step))
-    down = Staircase(session.layout, down_levels, settings.valve_dwell_s, settings.valve_settle_s, threshold, -1.0)
+    down = Staircase(session.layout, down_levels, settings.valve_dwell_s, settings.valve_settle_s, threshold, -1.0,
+                     b_command_m=pin_b)
     run_down = session.run_motion("valve", "null-down", down, soft_limits_m=_wide_limits(config))
     _check(run_down, "valve")
     lower = identify.band_edge(down.rates, -1.0, threshold) if down.completed else None

@@ -71,6 +71,17 @@ def test_valve_recovers_null_offset_and_dead_band(tmp_path: Path) -> None:
     assert read_run(logs[0]).complete
 
 
+def test_two_valve_rig_recovers_the_null_offset_and_passes_the_direction_check(tmp_path: Path) -> None:
+    """Two 3-port valves with the same null offset and dead band: B gets the mirror of A's opening, each
+    compensated. Mirroring A's command gave B twice the offset the wrong way: both chambers filled and the
+    direction check said the encoder did not change."""
+    outcome, calibration, _ = run(tmp_path, ["valve"], ["plant.valve.layout=two_three_port", "controller.name=eq17"])
+    assert outcome.error is None, outcome.error
+    valve = yaml.safe_load(calibration.read_text())["plant"]["valve"]
+    assert abs(valve["null_offset_m"] - TRUTH["valve"]["null_offset_m"]) < 0.02 * MAX_SPOOL
+    assert abs(valve["dead_band_m"] - TRUTH["valve"]["dead_band_m"]) < 0.02 * MAX_SPOOL
+
+
 def test_reversed_valve_stops_and_names_the_sign(tmp_path: Path) -> None:
     outcome, _, _ = run(tmp_path, ["sensors", "valve"], ["emulator.faults.reversed_valve=true"])
     assert outcome.error is not None and "valve is reversed" in outcome.error
