@@ -616,7 +616,8 @@ class RigConfig(_Section):
         # another rig (the setpoint frames would not fit its valves).
         true_valve = self.emulator.plant.get("valve")
         layout = true_valve.get("layout") if isinstance(true_valve, dict) else None
-        if layout is not None and layout != self.plant.valve.layout:
+        known = get_args(Valve.model_fields["layout"].annotation)   # an unknown one: the true plant's check names it
+        if layout in known and layout != self.plant.valve.layout:
             raise ValueError(f"emulator.plant.valve.layout: {layout} differs from plant.valve.layout "
                              f"({self.plant.valve.layout}); set plant.valve.layout, the one layout both share")
         return self
