@@ -254,11 +254,13 @@ def _simulate(args: argparse.Namespace) -> int:
     _warn_widened(config)
     path = prepare_log_path(config, "simulate", args.log) if wants_log(config, args.log, args.no_log) else None
     stop = StopRequest()
-    # Ctrl-C ends the run as rig run's e-stop (exit 1), and what was simulated is still logged and summed up.
-    with stop_on_signals(lambda name: stop.request(f"e-stop: {name}"), restore=False):
+    # Ctrl-C ends the run as rig run's e-stop (exit 1), and what was simulated is still logged and summed up:
+    # a second one while the log is written only repeats the request. The handlers are restored afterwards
+    # (main() also runs in process: ignored signals would be inherited by everything it starts later).
+    with stop_on_signals(lambda name: stop.request(f"e-stop: {name}")):
         outcome = simulate(config, write_log=False, stop=stop)
-    log_error = _write_simulation_log(config, outcome, path) if path is not None else None
-    _print_summary(outcome.summary, args.json)
+        log_error = _write_simulation_log(config, outcome, path) if path is not None else None
+        _print_summary(outcome.summary, args.json)
     if outcome.trip:
         print(f"rig simulate: TRIP: {outcome.trip}", file=sys.stderr)
         return EXIT_TRIP

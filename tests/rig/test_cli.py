@@ -138,3 +138,13 @@ def test_stdout_closed_by_its_reader_ends_quietly(tmp_path: Path) -> None:
     from logs.reader import read_run
 
     assert read_run(log).complete
+
+
+def test_simulate_in_process_leaves_the_signal_handlers_as_it_found_them() -> None:
+    import signal as signals
+
+    from rig.cli import main
+
+    before = {sig: signals.getsignal(sig) for sig in (signals.SIGINT, signals.SIGTERM)}
+    assert main(["simulate", PAPER, "--no-log", "--json"]) == 0
+    assert {sig: signals.getsignal(sig) for sig in before} == before   # SIG_IGN here reached every later child
