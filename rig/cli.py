@@ -40,6 +40,7 @@ def main(argv: list[str] | None = None, fast_exit: bool = False) -> int:
     """fast_exit: end the process as soon as a _NOTHING_PENDING command is done (the console)."""
     parser = _parser()
     args = parser.parse_args(argv)
+    args.console = fast_exit   # only the console may leave signals ignored at its end (main() also runs in process)
     if not hasattr(args, "handler"):
         parser.print_help()
         return EXIT_USER_ERROR
@@ -304,7 +305,7 @@ def _run(args: argparse.Namespace) -> int:
         path = prepare_log_path(config, "run", args.log)
         check_room_for_run(config, path, build.loop_settings(config, build.trajectory(config), duration_s).duration_s)
     outcome = run(config, duration_s=duration_s, log_path=path, write_log=path is not None,
-                  live_view=args.rerun, progress=not (args.quiet or args.json), restore_signals=False)
+                  live_view=args.rerun, progress=not (args.quiet or args.json), restore_signals=not args.console)
     _print_summary(outcome.summary, args.json)
     if outcome.summary.get("log_error"):
         print(f"rig run: {outcome.summary['log_error']}", file=sys.stderr)

@@ -148,3 +148,21 @@ def test_simulate_in_process_leaves_the_signal_handlers_as_it_found_them() -> No
     before = {sig: signals.getsignal(sig) for sig in (signals.SIGINT, signals.SIGTERM)}
     assert main(["simulate", PAPER, "--no-log", "--json"]) == 0
     assert {sig: signals.getsignal(sig) for sig in before} == before   # SIG_IGN here reached every later child
+
+
+def test_run_in_process_asks_for_its_signal_handlers_back(monkeypatch) -> None:
+    # rig run's restore_signals=False (ignore SIGINT/SIGTERM at the end) is for the console only: in process
+    # (tests call main()) it left both ignored for the rest of the process and everything it started.
+    import rig.run
+    from rig.cli import main
+    from rig.outcome import RunOutcome
+
+    asked = {}
+
+    def fake_run(config, **kwargs):
+        asked.update(kwargs)
+        return RunOutcome(summary={"cycles": 0}, trip=None, result=None, log_path=None)
+
+    monkeypatch.setattr(rig.run, "run", fake_run)
+    assert main(["run", PAPER, "--no-log", "--json"]) == 0
+    assert asked["restore_signals"] is True

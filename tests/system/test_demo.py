@@ -4,6 +4,7 @@ code is rig run's. A stand-in `rig` (RIG=...) makes the emulator slow to start, 
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 from pathlib import Path
 
@@ -25,6 +26,11 @@ esac
 """
 
 
+def _default_signals() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("run_exit", [0, 1])
 def test_demo_waits_for_the_emulator_and_exits_as_rig_run(tmp_path: Path, run_exit: int) -> None:
@@ -35,7 +41,8 @@ def test_demo_waits_for_the_emulator_and_exits_as_rig_run(tmp_path: Path, run_ex
     fake.write_text(FAKE_RIG)
     fake.chmod(0o755)
     env = {**os.environ, "RIG": str(fake), "MARK": str(tmp_path / "ready"), "RUN_EXIT": str(run_exit)}
-    done = subprocess.run([str(ROOT / "demo")], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    done = subprocess.run([str(ROOT / "demo")], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+                          preexec_fn=_default_signals)   # the stand-in is bash: it cannot trap a signal ignored on entry
     assert "no SDO answer" not in done.stderr, done.stdout + done.stderr
     assert done.returncode == run_exit, done.stdout + done.stderr
     assert "emulator ready" in done.stdout and "emulator stopped" in done.stdout
