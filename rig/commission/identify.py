@@ -17,6 +17,7 @@ pressures, the commands it sent), never from the plant's parameters:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,13 +34,15 @@ class Noise:
     pressure_mean_pa: dict[str, float]
 
 
-def noise_levels(position_m: np.ndarray, pressures_pa: dict[str, np.ndarray], resolution_m: float) -> Noise:
-    """Standard deviations about a straight line (a slow drift is not noise)."""
+def noise_levels(position_m: np.ndarray, pressures_pa: dict[str, np.ndarray], resolution_m: float,
+                 spread: Callable[[np.ndarray], float] | None = None) -> Noise:
+    """Standard deviations about a straight line (a slow drift is not noise); `spread` another estimator."""
+    std = spread or _detrended_std
     counts = position_m / resolution_m
     return Noise(
-        encoder_std_counts=_detrended_std(counts),
+        encoder_std_counts=std(counts),
         encoder_span_counts=float(np.nanmax(counts) - np.nanmin(counts)) if counts.size else math.nan,
-        pressure_std_pa={name: _detrended_std(p) for name, p in pressures_pa.items()},
+        pressure_std_pa={name: std(p) for name, p in pressures_pa.items()},
         pressure_mean_pa={name: float(np.nanmean(p)) for name, p in pressures_pa.items()},
     )
 
@@ -51,13 +54,7 @@ def moving_noise_levels(position_m: np.ndarray, pressures_pa: dict[str, np.ndarr
     would count as noise. At 1 kHz the motion is smooth from one sample to the next, so the
     second differences are the noise's alone: std(d2 y) = sqrt(6) std(y) for white noise.
     """
-    counts = position_m / resolution_m
-    return Noise(
-        encoder_std_counts=_second_difference_std(counts),
-        encoder_span_counts=float(np.nanmax(counts) - np.nanmin(counts)) if counts.size else math.nan,
-        pressure_std_pa={name: _second_difference_std(p) for name, p in pressures_pa.items()},
-        pressure_mean_pa={name: float(np.nanmean(p)) for name, p in pressures_pa.items()},
-    )
+    return noise_levels(position_m, pressures_pa, resolution_m, spread=_second_difference_std)
 
 
 def _second_difference_std(y: np.ndarray) -> float:

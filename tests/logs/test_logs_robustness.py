@@ -172,7 +172,10 @@ def test_full_disk_sets_failed_and_keeps_earlier_data(tiny_disk, writer_class):
     writer.close()
     assert "disk full" in (writer.failed or "")
     run = read_run(path)
-    assert 0 < run.n_cycles < i
+    # Every cycle the disk took stays readable, in order. It may be all of them: the write that failed
+    # can be one of the other records (frames, the index), and the writer process reports it a little
+    # after the cycles already written were flushed.
+    assert 0 < run.n_cycles <= i
     np.testing.assert_array_equal(run.cycles["cycle"], np.arange(run.n_cycles))
 
 
