@@ -531,10 +531,10 @@ _ROLE_PROFILE = {"encoder": "cia406", "pressures": "cia404", "valve_a": "cia408"
 
 
 class Devices(_Section):
-    encoder: Device = Device(driver="cia406")
-    pressures: Device = Device(driver="cia404")
-    valve_a: Device = Device(driver="cia408")
-    valve_b: Device = Device(driver="cia408")
+    encoder: Device = Device(driver=_ROLE_PROFILE["encoder"])
+    pressures: Device = Device(driver=_ROLE_PROFILE["pressures"])
+    valve_a: Device = Device(driver=_ROLE_PROFILE["valve_a"])
+    valve_b: Device = Device(driver=_ROLE_PROFILE["valve_b"])
     allow_without_sdo: bool = False        # true: `dbc` devices (no SDO) are allowed, with a warning
     # valves' RPDO event timer 0x1400:05 and consumer time for the rig 0x1016: ms on the bus.
     # rpdo_deadline_s null: safety.stale_cycles loop periods (10 ms at 1 kHz by default)
@@ -554,8 +554,7 @@ class Devices(_Section):
 
     @model_validator(mode="after")
     def _drivers_fit_roles(self) -> Devices:
-        fits = _ROLE_PROFILE
-        for role, profile in fits.items():
+        for role, profile in _ROLE_PROFILE.items():
             driver = getattr(self, role).driver
             if driver not in (profile, "dbc"):
                 raise ValueError(f"{role}.driver: {driver} is not a driver for the {role} (use {profile} or dbc)")
