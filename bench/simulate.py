@@ -2,8 +2,9 @@
 
 1. The whole process, as a user types it: `rig simulate configs/paper.yaml` (2 s simulated,
    writing its MCAP log), N times: wall time (median, min), CPU time, real-time factor; with the
-   default plant kernel (auto: plain Python for a short run) and with numba forced (what every
-   run paid before: loading numba's cached integrator).
+   plant kernels auto (plain Python until its measured cost says numba pays), python and numba, for
+   trajectory.hold_s 0, 8 and 18 (the piston at rest costs the plain-Python integrator ~10x its
+   moving cost), and auto's ratio to the faster of the two.
 2. Each paper case (READING.md's table) in-process, warm: wall time of the loop (median of N
    runs after a warm-up) with the numba and the plain-Python plant, the real-time factor, the
    max tracking error, and (cases without the friction compensation) the max position
@@ -91,17 +92,32 @@ def whole_process(runs: int, extra: list[str]) -> tuple[list[float], list[float]
     return walls, cpus
 
 
+KERNELS = ("auto", "python", "numba")
+HOLDS_S = (0.0, 8.0, 18.0)
+
+
 def process_table(runs: int) -> None:
-    print(f"whole process: `rig simulate configs/paper.yaml` (2 s simulated, log written), {runs} runs each\n")
-    header = f"{'plant kernel':34s} {'wall p50 s':>10s} {'wall min s':>10s} {'cpu p50 s':>9s} {'x real time':>11s}"
+    """Whole-process time per trajectory.hold_s and plant kernel, interleaved run by run (the machine's
+    drift hits every kernel alike); auto's ratio to the faster of python and numba per row."""
+    print(f"whole process: `rig simulate configs/paper.yaml --set trajectory.hold_s=H` (log written), "
+          f"median of {runs} runs each, kernels interleaved\n")
+    header = (f"{'hold_s':>6s} {'sim s':>6s} " + " ".join(f"{k + ' p50 s':>13s}" for k in KERNELS)
+              + f" {'auto / faster':>13s} {'auto x real':>11s}")
     print(header)
     print("-" * len(header))
-    for name, extra in (("auto (plain Python: a short run)", []),
-                        ("numba (load the cached integrator)", ["--set", "simulate.plant_kernel=numba"])):
-        whole_process(1, extra)              # page cache and numba's cache warm, as for a user's second run
-        walls, cpus = whole_process(runs, extra)
-        wall = statistics.median(walls)
-        print(f"{name:34s} {wall:10.3f} {min(walls):10.3f} {statistics.median(cpus):9.3f} {2.0 / wall:11.1f}")
+    for hold in HOLDS_S:
+        walls: dict[str, list[float]] = {k: [] for k in KERNELS}
+        for kernel in KERNELS:               # page cache and numba's cache warm, as for a user's second run
+            whole_process(1, ["--set", f"simulate.plant_kernel={kernel}", "--set", f"trajectory.hold_s={hold}"])
+        for _ in range(runs):
+            for kernel in KERNELS:
+                extra = ["--set", f"simulate.plant_kernel={kernel}", "--set", f"trajectory.hold_s={hold}"]
+                walls[kernel].extend(whole_process(1, extra)[0])
+        p50 = {k: statistics.median(v) for k, v in walls.items()}
+        simulated = 2.0 + hold
+        ratio = p50["auto"] / min(p50["python"], p50["numba"])
+        print(f"{hold:6.0f} {simulated:6.0f} " + " ".join(f"{p50[k]:13.3f}" for k in KERNELS)
+              + f" {ratio:13.2f} {simulated / p50['auto']:11.1f}")
     print()
 
 

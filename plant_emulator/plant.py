@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -37,29 +39,54 @@ DEFAULT_SUBSTEP_S = 2.5e-4  # 4 substeps per 1 ms: bench/plant_step.py, < 1 um e
 _STOP_TOLERANCE_M = 1e-12
 
 KERNELS = ("auto", "numba", "python")
-# What loading numba's cached integrator costs here (~1 s: importing numba and its target registries)
-# buys as many plain-Python substeps (~8 us each, lists instead of arrays): bench/simulate.py.
-PYTHON_SUBSTEP_BUDGET = 100_000
-_python_substeps_chosen = 0
+# What loading numba's cached integrator costs a process here (importing numba and its target
+# registries, loading the cache): bench/simulate.py's whole-process rows, numba minus python.
+NUMBA_LOAD_S = 0.45
+# numba's integrator per simulated second at 4 substeps per 1 ms, moving or at rest (~3 us a cycle).
+NUMBA_COST_PER_SIM_S = 0.004
+# Advances between two looks at the plain-Python integrator's cost (~0.1 s simulated at 1 kHz).
+AUTO_WINDOW_ADVANCES = 128
+_python_cost_paid_s = 0.0   # plain-Python integrator time this process has spent under "auto"
 
 
-def choose_kernel(kernel: str, expected_substeps: int) -> str:
-    """The integrator for a run of about expected_substeps RK4 substeps: "numba" or "python".
+class RentOrBuy:
+    """The "auto" kernel: the plain-Python integrator (no start-up) until its own measured cost says
+    that loading numba's pays for the rest of the run, or for this process (a sweep of short runs).
 
-    "auto" is rent-or-buy: plain Python (no start-up at all) until the substeps this process
-    has run, or is about to run, in plain Python would have paid for loading numba; numba once
-    it is loaded (a sweep keeps it) or the run is long. The emulator asks for numba itself: it
-    runs for as long as it is left running, and its answer latency needs the 2 us step.
+    The plain-Python plant's cost per cycle is not one number: moving it is ~30 us, resting on stiction
+    or in micro-reversals it is 10x that (every substep locates events). So the decision is made on the
+    cost of the last window of advances, not on a prediction from the run's length. run_length_s None:
+    the length is unknown, so numba at once (the emulator runs for as long as it is left running).
     """
-    global _python_substeps_chosen
-    if kernel not in KERNELS:
-        raise ValueError(f"plant kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
-    if kernel != "auto":
-        return kernel
-    if integrator.numba_loaded() or _python_substeps_chosen + expected_substeps > PYTHON_SUBSTEP_BUDGET:
-        return "numba"
-    _python_substeps_chosen += expected_substeps
-    return "python"
+
+    def __init__(self, run_length_s: float | None, cost_clock: Callable[[], float] = time.perf_counter) -> None:
+        self.run_length_s = run_length_s
+        self.cost_clock = cost_clock
+        self._window_cost_s = 0.0
+        self._window_sim_s = 0.0
+        self._window_advances = 0
+
+    def initial_kernel(self) -> str:
+        if self.run_length_s is None or integrator.numba_loaded() or _python_cost_paid_s >= NUMBA_LOAD_S:
+            return "numba"
+        return "python"
+
+    def record(self, cost_s: float, sim_s: float, t_s: float) -> bool:
+        """One plain-Python advance of sim_s simulated seconds cost cost_s; True: switch to numba now."""
+        global _python_cost_paid_s
+        _python_cost_paid_s += cost_s
+        self._window_cost_s += cost_s
+        self._window_sim_s += sim_s
+        self._window_advances += 1
+        if self._window_advances < AUTO_WINDOW_ADVANCES:
+            return False
+        rate = self._window_cost_s / self._window_sim_s
+        self._window_cost_s = self._window_sim_s = 0.0
+        self._window_advances = 0
+        remaining_s = max(0.0, (self.run_length_s or 0.0) - t_s)
+        python_rest_s = rate * remaining_s
+        numba_rest_s = NUMBA_LOAD_S + NUMBA_COST_PER_SIM_S * remaining_s
+        return python_rest_s > numba_rest_s or _python_cost_paid_s >= NUMBA_LOAD_S
 
 
 class Plant:
@@ -67,30 +94,37 @@ class Plant:
 
     substep_s: the largest RK4 substep; each advance(dt) takes ceil(dt / substep_s)
     equal substeps. kernel "numba" runs the compiled integrator (~2 us per 1 ms, after
-    ~1 s of loading numba once per process), "python" the very same functions as plain
-    Python over lists (~30 us per 1 ms, no start-up): see choose_kernel.
-    use_numba=False is the older spelling of kernel="python".
+    ~0.5 s of loading numba once per process), "python" the very same functions as plain
+    Python over lists (~30 us per 1 ms moving, ~10x that at rest; no start-up), "auto" the plain
+    Python one until its measured cost says numba pays for the rest of a run of run_length_s
+    (RentOrBuy), then numba from the same state, exactly. use_numba=False is the older spelling
+    of kernel="python".
     """
 
     def __init__(self, params: PlantParams, initial: PlantState,
-                 substep_s: float = DEFAULT_SUBSTEP_S, use_numba: bool = True, kernel: str | None = None) -> None:
+                 substep_s: float = DEFAULT_SUBSTEP_S, use_numba: bool = True, kernel: str | None = None,
+                 run_length_s: float | None = None, auto: RentOrBuy | None = None) -> None:
         if not (math.isfinite(substep_s) and substep_s > 0.0):
             raise ValueError(f"substep_s must be finite and > 0, got {substep_s!r}")
         kernel = kernel or ("numba" if use_numba else "python")
-        if kernel not in ("numba", "python"):
-            raise ValueError(f"Plant kernel must be numba or python (auto: choose_kernel), got {kernel!r}")
+        if kernel not in KERNELS:
+            raise ValueError(f"plant kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+        self._auto: RentOrBuy | None = None
+        if kernel == "auto":
+            policy = auto or RentOrBuy(run_length_s)
+            kernel = policy.initial_kernel()
+            self._auto = policy if kernel == "python" else None
         use_numba = kernel == "numba"
         self.params = params
         self._valve_count = params.valve_count   # asked on every advance and state
         self.kernel = kernel
         self.substep_s = float(substep_s)
         self._packed = pack_params(params)
-        self._advance = integrator.compiled() if use_numba else integrator.advance_interval
+        self._advance = integrator.advance_interval
         self._y = self._initial_vector(initial)
-        if not use_numba:
-            # Plain Python indexes lists of floats ~3x faster than numpy arrays (no scalar boxing).
-            self._packed = self._packed.tolist()
-            self._y = self._y.tolist()
+        # Plain Python indexes lists of floats ~3x faster than numpy arrays (no scalar boxing).
+        self._packed = self._packed.tolist()
+        self._y = self._y.tolist()
         self._t_s = 0.0
         self._last_dt = -1.0
         self._last_substeps = 1
@@ -98,9 +132,18 @@ class Plant:
             if valve.stuck_at_m is not None:
                 self.set_valve_stuck(v, valve.stuck_at_m)
         if use_numba:
-            # Compile (or load numba's cache) now, on a scratch copy: a first advance in the loop
-            # would hold the emulator for ~0.3 s before it answers its first SYNC.
-            self._advance(self._y.copy(), self._packed, 0.0, 0.0, self.substep_s, 1)
+            self._use_numba()
+
+    def _use_numba(self) -> None:
+        """From here on the compiled integrator, on the very same state (list -> float64: exact)."""
+        self._packed = np.array(self._packed, dtype=np.float64)
+        self._y = np.array(self._y, dtype=np.float64)
+        self._advance = integrator.compiled()
+        self.kernel = "numba"
+        self._auto = None
+        # Compile (or load numba's cache) now, on a scratch copy: a first advance in the loop
+        # would hold the emulator for ~0.3 s before it answers its first SYNC.
+        self._advance(self._y.copy(), self._packed, 0.0, 0.0, self.substep_s, 1)
 
     def _initial_vector(self, initial: PlantState) -> np.ndarray:
         p = self._packed
@@ -150,8 +193,16 @@ class Plant:
         command_b = float(setpoint_m[1]) if len(setpoint_m) == 2 else 0.0
         if not (math.isfinite(command_a) and math.isfinite(command_b)):
             raise ValueError(f"setpoint must be finite, got {setpoint_m!r}")
+        auto = self._auto
+        if auto is None:
+            self._advance(self._y, self._packed, command_a, command_b, dt_s, self._last_substeps)
+            self._t_s += dt_s
+            return
+        started = auto.cost_clock()
         self._advance(self._y, self._packed, command_a, command_b, dt_s, self._last_substeps)
         self._t_s += dt_s
+        if auto.record(auto.cost_clock() - started, dt_s, self._t_s):
+            self._use_numba()
 
     @property
     def t_s(self) -> float:

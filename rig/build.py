@@ -23,7 +23,7 @@ from controllers.valve_compensation import ValveCompensation, ValveCompensationP
 from logs.sink import Sink
 from plant_emulator.friction import FrictionParams
 from plant_emulator.model import PlantParams, PlantState
-from plant_emulator.plant import Plant, choose_kernel
+from plant_emulator.plant import Plant
 from plant_emulator.sensors import SensorModel, SensorParams
 from plant_emulator.valve import ValveParams
 from rig import config as cfg
@@ -254,14 +254,14 @@ def can_rig(config: cfg.RigConfig) -> CanRig:
 
 def simulated_rig(config: cfg.RigConfig, duration_s: float | None = None) -> SimulatedRig:
     """The true plant in-process, with ideal or modelled sensors (simulate.sensors); its integrator
-    kernel by simulate.plant_kernel (auto: plant_emulator.plant.choose_kernel for this run's length)."""
+    kernel by simulate.plant_kernel (auto: plant_emulator.plant.RentOrBuy over this run's length)."""
     true_plant = config.true_plant()
     params, initial = plant_params(true_plant), initial_state(true_plant)
     substep_s = config.simulate.substep_s
-    kernel = choose_kernel(config.simulate.plant_kernel, expected_substeps(config, duration_s))
+    kernel = config.simulate.plant_kernel
     if kernel == "numba":
         warm_up_plant(params, initial, substep_s, config.loop.period_s)   # not inside the timed run
-    plant = Plant(params, initial, substep_s=substep_s, kernel=kernel)
+    plant = Plant(params, initial, substep_s=substep_s, kernel=kernel, run_length_s=run_length_s(config, duration_s))
     sensors = None
     if config.simulate.sensors == "modelled":
         sensors = SensorModel(sensor_params(config.emulator.sensors))
@@ -272,11 +272,9 @@ def simulated_rig(config: cfg.RigConfig, duration_s: float | None = None) -> Sim
     )
 
 
-def expected_substeps(config: cfg.RigConfig, duration_s: float | None = None) -> int:
-    """RK4 substeps a run of the configured case will take (the plant's share of its cost)."""
-    period = config.loop.period_s
-    seconds = duration_s if duration_s is not None else config.trajectory.length_s() + config.trajectory.hold_s
-    return math.ceil(seconds / period + 10) * max(1, math.ceil(period / config.simulate.substep_s - 1e-9))
+def run_length_s(config: cfg.RigConfig, duration_s: float | None = None) -> float:
+    """Simulated seconds a run of the configured case lasts at most (duration_s overrides)."""
+    return duration_s if duration_s is not None else config.trajectory.length_s() + config.trajectory.hold_s
 
 
 # -- the loop --------------------------------------------------------------------------------

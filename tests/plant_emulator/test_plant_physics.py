@@ -266,22 +266,84 @@ def test_user_errors_are_one_line_value_errors():
         plant.advance(0.0, (0.0,))
 
 
-def test_auto_kernel_is_plain_python_until_numba_would_have_paid(monkeypatch):
+class _CostClock:
+    """A cost clock on which every plain-Python advance costs `per_call_s` (two reads per advance)."""
+
+    def __init__(self, per_advance_s: float) -> None:
+        self.per_read_s = per_advance_s / 2
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        self.now += self.per_read_s
+        return self.now
+
+
+@pytest.fixture
+def fresh_auto_account(monkeypatch):
     from plant_emulator import plant as plant_module
 
-    monkeypatch.setattr(plant_module, "_python_substeps_chosen", 0)
+    monkeypatch.setattr(plant_module, "_python_cost_paid_s", 0.0)
     monkeypatch.setattr(integrator, "numba_loaded", lambda: False)
-    budget = plant_module.PYTHON_SUBSTEP_BUDGET
-    assert plant_module.choose_kernel("auto", budget // 2) == "python"       # a short run: no start-up
-    assert plant_module.choose_kernel("auto", budget // 2) == "python"
-    assert plant_module.choose_kernel("auto", 10) == "numba"                  # a sweep: loading numba pays now
-    monkeypatch.setattr(plant_module, "_python_substeps_chosen", 0)
-    assert plant_module.choose_kernel("auto", budget + 1) == "numba"          # one long run
+    return plant_module
+
+
+def test_auto_kernel_stays_plain_python_while_it_is_cheap(fresh_auto_account):
+    m = fresh_auto_account
+    plant = Plant(PlantParams(), paper_initial_state(), kernel="auto",
+                  auto=m.RentOrBuy(run_length_s=2.0, cost_clock=_CostClock(30e-6)))
+    for _ in range(2000):
+        plant.advance(1e-3, (0.2e-3,))
+    assert plant.kernel == "python"
+
+
+def test_auto_kernel_switches_when_the_rest_of_the_run_would_pay_for_numba(fresh_auto_account):
+    m = fresh_auto_account
+    clock = _CostClock(30e-6)
+    plant = Plant(PlantParams(), paper_initial_state(), kernel="auto",
+                  auto=m.RentOrBuy(run_length_s=20.0, cost_clock=clock))
+    twin = Plant(PlantParams(), paper_initial_state(), kernel="python")
+    for _ in range(m.AUTO_WINDOW_ADVANCES):     # cheap (moving): 18 s x 30 us/ms < numba's price
+        plant.advance(1e-3, (0.2e-3,))
+        twin.advance(1e-3, (0.2e-3,))
+    assert plant.kernel == "python"
+    clock.per_read_s = 350e-6 / 2               # at rest: 10x dearer, and most of the run still to go
+    for _ in range(m.AUTO_WINDOW_ADVANCES - 1):
+        plant.advance(1e-3, (0.2e-3,))
+        twin.advance(1e-3, (0.2e-3,))
+    assert plant.kernel == "python"
+    before = plant.state
+    plant.advance(1e-3, (0.2e-3,))              # the window closes inside this advance: switch after it
+    twin.advance(1e-3, (0.2e-3,))
+    assert plant.kernel == "numba"
+    assert plant.state == twin.state and plant.state != before   # the very same state, carried exactly
+    plant.advance(1e-3, (0.2e-3,))
+    twin.advance(1e-3, (0.2e-3,))
+    assert plant.state.x1 == pytest.approx(twin.state.x1, abs=1e-12)
+
+
+def test_auto_kernel_near_the_end_of_a_run_does_not_buy(fresh_auto_account):
+    m = fresh_auto_account
+    plant = Plant(PlantParams(), paper_initial_state(), kernel="auto",
+                  auto=m.RentOrBuy(run_length_s=0.3, cost_clock=_CostClock(350e-6)))
+    for _ in range(300):
+        plant.advance(1e-3, (0.2e-3,))
+    assert plant.kernel == "python"             # 0.3 s x 350 us/ms is less than loading numba
+
+
+def test_auto_kernel_buys_once_this_process_paid_its_price(fresh_auto_account):
+    m = fresh_auto_account
+    m._python_cost_paid_s = m.NUMBA_LOAD_S      # a sweep of short runs paid it already
+    plant = Plant(PlantParams(), paper_initial_state(), kernel="auto", run_length_s=1.0)
+    assert plant.kernel == "numba"
+
+
+def test_auto_kernel_of_unknown_length_or_with_numba_loaded_is_numba(fresh_auto_account, monkeypatch):
+    assert Plant(PlantParams(), paper_initial_state(), kernel="auto").kernel == "numba"
     monkeypatch.setattr(integrator, "numba_loaded", lambda: True)
-    assert plant_module.choose_kernel("auto", 10) == "numba"                  # already paid in this process
-    assert plant_module.choose_kernel("python", budget * 10) == "python"      # asked for explicitly
+    assert Plant(PlantParams(), paper_initial_state(), kernel="auto", run_length_s=1.0).kernel == "numba"
+    assert Plant(PlantParams(), paper_initial_state(), kernel="python").kernel == "python"
     with pytest.raises(ValueError, match="kernel"):
-        plant_module.choose_kernel("fortran", 1)
+        Plant(PlantParams(), paper_initial_state(), kernel="fortran")
 
 
 def test_plain_python_kernel_keeps_the_fault_hooks():
