@@ -1,126 +1,31 @@
-"""Configuration: YAML in, typed and validated objects out.
+"""The rig config's sections: every key, its unit in its name (``mass_kg``, ``supply_pa``), its default and bounds.
 
-Every key has its unit in its name (``mass_kg``, ``supply_pa``); values are
-plain numbers in SI units. Unknown keys, wrong types and impossible values stop
-with one line naming the key and why (`ConfigError`), before any bus is touched.
-
-How a key is checked, so a new key gets the same checks by being declared:
-- every float is finite (`_Section` sets allow_inf_nan=False); a key that may be
-  infinite says so with ``Field(allow_inf_nan=True)``;
-- booleans are booleans and numbers are never booleans (`_Section._kinds`,
-  from the field's annotation);
-- physical bounds sit on the field (``Field(gt=..., le=...)``); bounds between
-  keys sit in the section's model validator;
-- a safety limit also has an ordinary bound (``ordinary_le``/``ordinary_ge``
-  on the field, or a row of `CROSS_ORDINARY`): past it the limit would only
-  trip on a wrecked rig, so the key must be named in ``safety.widen`` (every
-  run logs that), and no value can take a limit past its hard bound.
-- numbers inside free-form sections (``emulator.plant``, trajectory segments)
-  are checked by their unit suffix: a key ending in ``_m``, ``_s``, ``_pa``...
-  must hold a finite number.
+Values are plain numbers in SI units. Unknown keys, wrong types and impossible values stop
+with one line naming the key and why (`ConfigError`), before any bus is touched: each key is
+checked from its declaration (`rig.config.validation`); a safety limit also has an ordinary
+bound (`rig.config.widening`); files and --set overrides are read by `rig.config.loading`.
 """
 
 from __future__ import annotations
 
-import copy
-import difflib
 import math
 import re
-import types
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union, get_args, get_origin
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import ConfigDict, Field, field_validator, model_validator
 
+from rig.config.loading import _deep_merge, read_raw
+from rig.config.validation import ConfigError, _free_form_error, _Section, _validate
+from rig.config.widening import check_cross_ordinary, check_field_ordinary, check_widen_names, safety_limit
 
-class ConfigError(ValueError):
-    """A config the user wrote is wrong; the message is one line naming the key."""
-
-
-# Largest config file read, and most values it may expand to (an alias bomb expands to billions).
-MAX_CONFIG_BYTES = 1 << 20
-MAX_CONFIG_VALUES = 100_000
 # CANopen carries heartbeat producer and consumer times as 16-bit milliseconds (CiA 301 0x1016/0x1017).
 CAN_TIME_MIN_S = 1.0e-3
 CAN_TIME_MAX_S = 65.535
 MAX_RUN_S = 24 * 3600.0
 MAX_RUN_CYCLES = 4_000_000     # each cycle record (~1 KB) stays in memory until the run's summary: 66 min at 1 kHz
-ARM_TIMEOUT_S = 2.0           # how long the loop waits for fresh sensors when arming (rig.loop.LoopSettings)   # every cycle record is kept in memory until the run's summary
-
-# A key in a free-form section whose name ends in a unit holds a number.
-_UNIT_SUFFIX = re.compile(r"_(m|s|pa|kg|k|n|mps|mps2|nspm|hz|rad_s|m2|jpkgk)$")
-
-
-def _kind_error(value: Any, annotation: Any) -> str | None:
-    """Why `value` has the wrong kind for `annotation` (bool for a number, text for a flag...), else None."""
-    if value is None or annotation is Any:
-        return None
-    origin = get_origin(annotation)
-    if origin is Annotated:
-        return _kind_error(value, get_args(annotation)[0])
-    if origin in (Union, types.UnionType):
-        errors = [_kind_error(value, arg) for arg in get_args(annotation) if arg is not type(None)]
-        return None if any(error is None for error in errors) else errors[0]
-    if annotation is bool:
-        return None if isinstance(value, bool) else f"must be true or false (got {value!r})"
-    if isinstance(value, bool):
-        if annotation in (int, float):
-            return f"must be a number, not {str(value).lower()}"
-        if annotation is str:
-            return f"must be text, not {str(value).lower()}"
-        return None
-    if origin in (list, tuple) and isinstance(value, (list, tuple)):
-        args = get_args(annotation)
-        for index, item in enumerate(value):
-            if origin is list or (len(args) == 2 and args[1] is Ellipsis):
-                item_type = args[0] if args else Any
-            else:
-                item_type = args[index] if index < len(args) else Any
-            error = _kind_error(item, item_type)
-            if error:
-                return f"{index}.{error}" if re.match(r"[\w.]+: ", error) else f"item {index} {error}"
-        return None
-    if origin is dict and isinstance(value, dict):
-        return _free_form_error(value)
-    return None
-
-
-def _free_form_error(tree: Any, path: str = "") -> str | None:
-    """Numbers in a free-form mapping: unit-named keys hold finite numbers; no NaN or inf anywhere."""
-    if isinstance(tree, dict):
-        for key, value in tree.items():
-            where = f"{path}{key}"
-            if isinstance(key, str) and _UNIT_SUFFIX.search(key) and not isinstance(value, (dict, list)):
-                if isinstance(value, bool) or not isinstance(value, (int, float)):
-                    return f"{where}: must be a plain number in the unit its name says (got {value!r})"
-            error = _free_form_error(value, f"{where}.")
-            if error:
-                return error
-    elif isinstance(tree, list):
-        for index, item in enumerate(tree):
-            error = _free_form_error(item, f"{path}{index}.")
-            if error:
-                return error
-    elif isinstance(tree, float) and not math.isfinite(tree):
-        return f"{path.rstrip('.') or 'value'}: must be a finite number (got {tree!r})"
-    return None
-
-
-class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-    @field_validator("*", mode="before")
-    @classmethod
-    def _kinds(cls, value: Any, info: ValidationInfo) -> Any:
-        field = cls.model_fields.get(info.field_name or "")
-        if field is not None:
-            error = _kind_error(value, field.annotation)
-            if error:
-                raise ValueError(error)
-        return value
+ARM_TIMEOUT_S = 2.0           # how long the loop waits for fresh sensors when arming (rig.loop.LoopSettings)
 
 
 # --------------------------------------------------------------------------- plant
@@ -392,13 +297,6 @@ class Loop(_Section):
         return self
 
 
-def safety_limit(default: Any, *, ordinary_le: float | None = None, ordinary_ge: float | None = None,
-                 **bounds: Any) -> Any:
-    """A safety key: hard bounds (a value past them is refused) and an ordinary bound (past it: safety.widen)."""
-    extra: dict[str, Any] = {k: v for k, v in (("ordinary_le", ordinary_le), ("ordinary_ge", ordinary_ge)) if v is not None}
-    return Field(default, json_schema_extra=extra or None, **bounds)
-
-
 PressureBound = Annotated[float, Field(ge=0, le=1e7)]
 
 
@@ -421,56 +319,12 @@ class Safety(_Section):
             raise ValueError("soft_limits_m: must be [lower, upper] with lower < upper")
         if self.pressure_range_pa[0] >= self.pressure_range_pa[1]:
             raise ValueError("pressure_range_pa: must be [low, high] with low < high")
-        widenable = _widenable_keys()
-        for name in self.widen:
-            if name not in widenable:
-                hint = difflib.get_close_matches(name, sorted(widenable), n=1)
-                raise ValueError(f"widen: {name!r} is not a safety key with an ordinary bound; "
-                                 + (f"did you mean {hint[0]!r}?" if hint else f"one of {', '.join(sorted(widenable))}"))
-        for name, field in type(self).model_fields.items():
-            extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
-            value = getattr(self, name)
-            beyond = (("ordinary_le" in extra and value > extra["ordinary_le"])
-                      or ("ordinary_ge" in extra and value < extra["ordinary_ge"]))
-            if beyond and name not in self.widen:
-                bound = extra.get("ordinary_le", extra.get("ordinary_ge"))
-                side = "above" if "ordinary_le" in extra and value > extra["ordinary_le"] else "below"
-                raise ValueError(f"{name}: {value:g} is {side} its ordinary bound {bound:g}, where the limit would "
-                                 f"hardly ever trip; to allow it, name it: safety.widen=[{name}]")
+        check_widen_names(self, self.widen)
+        check_field_ordinary(self, self.widen)
         return self
 
 
 PRESSURE_RANGE_MARGIN_PA = 2.0e5   # above the supply: a closed chamber compressed by the load, a transmitter's overshoot
-
-
-@dataclass(frozen=True, slots=True)
-class CrossOrdinary:
-    """An ordinary bound of a safety key that depends on other sections."""
-
-    key: str                                     # under safety.
-    within: Callable[[RigConfig], bool]
-    says: Callable[[RigConfig], str]             # what the bound is, for the message
-
-
-CROSS_ORDINARY: tuple[CrossOrdinary, ...] = (
-    CrossOrdinary("following_error_m", lambda c: c.safety.following_error_m <= 0.5 * _span(c.safety.soft_limits_m),
-                  lambda c: f"at most half the soft-limit span ({0.5 * _span(c.safety.soft_limits_m):g} m)"),
-    CrossOrdinary("stale_cycles", lambda c: c.safety.stale_cycles * c.loop.period_s <= 0.2,
-                  lambda c: f"at most 0.2 s of loop.period_s ({int(0.2 / c.loop.period_s)} cycles)"),
-    CrossOrdinary("pressure_range_pa", lambda c: c.safety.pressure_range_pa[0] > 0
-                  and c.safety.pressure_range_pa[1] <= 3 * c.plant.supply_pa,
-                  lambda c: f"low above 0 Pa and high at most 3 x plant.supply_pa ({3 * c.plant.supply_pa:g} Pa)"),
-)
-
-
-def _span(limits: tuple[float, float]) -> float:
-    return limits[1] - limits[0]
-
-
-def _widenable_keys() -> set[str]:
-    fields = Safety.model_fields
-    marked = {n for n, f in fields.items() if isinstance(f.json_schema_extra, dict) and f.json_schema_extra}
-    return marked | {row.key for row in CROSS_ORDINARY}
 
 
 class Nodes(_Section):
@@ -641,10 +495,7 @@ class RigConfig(_Section):
         if self.safety.following_error_m >= hi - lo:
             raise ValueError(f"safety.following_error_m: {self.safety.following_error_m:g} m is not below the "
                              f"soft-limit span ({hi - lo:g} m), so it could never trip")
-        for row in CROSS_ORDINARY:
-            if not row.within(self) and row.key not in self.safety.widen:
-                raise ValueError(f"safety.{row.key}: {getattr(self.safety, row.key)} is beyond its ordinary bound "
-                                 f"({row.says(self)}); to allow it, name it: safety.widen=[{row.key}]")
+        check_cross_ordinary(self)
         return self
 
     @model_validator(mode="after")
@@ -708,7 +559,7 @@ def check_run_length(config: RigConfig, duration_s: float | None) -> None:
                           "may hold in memory (about 1 KB each)")
 
 
-# ------------------------------------------------------------------ loading
+# ------------------------------------------------------- the whole config from files
 
 
 def load_config(path: str | Path | None, overrides: list[str] | None = None,
@@ -718,14 +569,7 @@ def load_config(path: str | Path | None, overrides: list[str] | None = None,
     The calibration file (`rig commission` writes it) is an overlay in the config's own
     nested key names, merged over the config before the --set overrides.
     """
-    raw: dict[str, Any] = {}
-    if path is not None:
-        raw = _read_yaml(Path(path))
-    if calibration is not None:
-        raw = _deep_merge(raw, _read_yaml(Path(calibration)))
-    for item in overrides or []:
-        _apply_override(raw, item)
-    config = _validate(RigConfig, raw)
+    config = _validate(RigConfig, read_raw(path, overrides, calibration))
     config.true_plant()  # surface emulator.plant errors now, not mid-run
     return config
 
@@ -733,176 +577,3 @@ def load_config(path: str | Path | None, overrides: list[str] | None = None,
 def config_to_yaml(config: RigConfig) -> str:
     """The fully resolved config, as written into every log."""
     return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False)
-
-
-class _StrictLoader(yaml.SafeLoader):
-    """SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last silently)."""
-
-
-def _no_duplicates(loader: _StrictLoader, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
-    seen: dict[Any, int] = {}
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        try:
-            first = seen.get(key)
-        except TypeError:
-            raise yaml.constructor.ConstructorError(None, None, f"unhashable key {key!r}", key_node.start_mark) from None
-        if first is not None:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r} (first at line {first + 1})", key_node.start_mark)
-        seen[key] = key_node.start_mark.line
-    return loader.construct_mapping(node, deep=deep)
-
-
-_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _no_duplicates)
-# YAML 1.2 floats: PyYAML (YAML 1.1) reads 1e-3 as the text '1e-3' because it lacks a dot.
-_StrictLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float", re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789"))
-# Test plans and `rig sweep --matrix` read YAML the way configs do (1e-5 a number, no key twice).
-StrictLoader = _StrictLoader
-
-
-def _read_bounded(path: Path) -> bytes:
-    try:
-        if path.is_dir():
-            raise ConfigError(f"{path}: is a directory, not a config file")
-        with open(path, "rb") as stream:
-            data = stream.read(MAX_CONFIG_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
-    if len(data) > MAX_CONFIG_BYTES:
-        raise ConfigError(f"{path}: config larger than {MAX_CONFIG_BYTES >> 10} KiB; not a rig config")
-    return data
-
-
-def _read_yaml(path: Path) -> dict[str, Any]:
-    data = _read_bounded(path)
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {data[exc.start]:#04x} at offset {exc.start}); "
-                          "not a YAML config") from None
-    tree = _parse_yaml(text, str(path))
-    if tree is None:
-        raise ConfigError(f"{path}: the config is empty (no sections); write the sections to change, "
-                          "e.g. copy configs/paper.yaml")
-    if not isinstance(tree, dict):
-        raise ConfigError(f"{path}: the top level must be a mapping of sections (got {type(tree).__name__})")
-    return tree
-
-
-def _parse_yaml(text: str, where: str) -> Any:
-    try:
-        tree = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" line {mark.line + 1}:" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{where}:{line} not valid YAML ({problem})") from None
-    except RecursionError:
-        raise ConfigError(f"{where}: nested too deeply to be a rig config") from None
-    _count_values(tree, where)
-    return tree
-
-
-def _count_values(tree: Any, where: str) -> None:
-    """Refuse a tree that expands past MAX_CONFIG_VALUES (aliases repeat nodes without copying them)."""
-    count = 0
-    stack = [tree]
-    while stack:
-        node = stack.pop()
-        count += 1
-        if count > MAX_CONFIG_VALUES:
-            raise ConfigError(f"{where}: expands to more than {MAX_CONFIG_VALUES} values (YAML aliases?); "
-                              "not a rig config")
-        if isinstance(node, dict):
-            stack.extend(node.values())
-        elif isinstance(node, list):
-            stack.extend(node)
-
-
-def _apply_override(raw: dict[str, Any], item: str) -> None:
-    key, sep, text = item.partition("=")
-    key = key.strip()
-    if not sep or not key:
-        raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. controller.name=eq19")
-    parts = key.split(".")
-    if not all(re.fullmatch(r"\w+", part) for part in parts):
-        raise ConfigError(f"--set {key}: a key is dot-separated names, e.g. plant.mass_kg")
-    try:
-        value = _parse_yaml(text, f"--set {key}") if text.strip() else text
-    except ConfigError:
-        value = text
-    node = raw
-    for part in parts[:-1]:
-        child = node.setdefault(part, {})
-        if not isinstance(child, dict):
-            raise ConfigError(f"--set {key}: {part} is not a section")
-        node = child
-    node[parts[-1]] = value
-
-
-def _deep_merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
-    out = copy.deepcopy(base)
-    for key, value in top.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _deep_merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
-def _validate(model: type[BaseModel], raw: dict[str, Any], prefix: str = "") -> Any:
-    try:
-        return model.model_validate(raw)
-    except ValidationError as exc:
-        raise ConfigError(_one_line(exc, model, prefix)) from None
-    except RecursionError:
-        raise ConfigError(f"{prefix or 'config'}: nested too deeply to be a rig config") from None
-
-
-def _one_line(exc: ValidationError, model: type[BaseModel], prefix: str) -> str:
-    error = exc.errors()[0]
-    loc = [str(part) for part in error["loc"]]
-    key = ".".join(([prefix] if prefix else []) + loc) or prefix or "config"
-    if error["type"] == "extra_forbidden":
-        hint = _close_key(model, loc)
-        return f"{key}: unknown key" + (f" (did you mean {hint}?)" if hint else "")
-    message = error["msg"].removeprefix("Value error, ")
-    if error["type"] == "value_error":
-        # Model-level checks name their own sub-key first: "poles: must be ...".
-        sub_key, sep, rest = message.partition(": ")
-        if sep and re.fullmatch(r"[\w.]+", sub_key):
-            return f"{'.'.join(([prefix] if prefix else []) + loc + [sub_key])}: {rest}"
-    value = error.get("input")
-    if error["type"].endswith("_parsing") and error["type"] not in ("bool_parsing",) and isinstance(value, str) \
-            and any(c.isalpha() for c in value):
-        message += "; write a plain number in the unit the key names (SI)"
-    if error["type"] == "finite_number":
-        message += "; this key takes no inf or nan"
-    if error["type"] == "literal_error" and isinstance(value, str):
-        choices = re.findall(r"'([^']*)'", error.get("ctx", {}).get("expected", ""))
-        normal = {c.lower().replace("-", "_"): c for c in choices}.get(value.strip().lower().replace("-", "_"))
-        match = [normal] if normal else difflib.get_close_matches(value, choices, n=1)
-        if match:
-            message += f" (did you mean {match[0]!r}?)"
-    shown = "" if error["type"] in ("value_error", "missing") or isinstance(value, dict) else f" (got {_short(value)})"
-    return f"{key}: {message}{shown}"
-
-
-def _short(value: Any) -> str:
-    text = repr(value).replace("\n", " ")
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
-def _close_key(model: type[BaseModel], loc: list[str]) -> str | None:
-    """Suggest the nearest valid key for a typo, walking the model along loc."""
-    current: Any = model
-    for part in loc[:-1]:
-        field = getattr(current, "model_fields", {}).get(part)
-        if field is None or not isinstance(field.annotation, type) or not issubclass(field.annotation, BaseModel):
-            return None
-        current = field.annotation
-    names = list(getattr(current, "model_fields", {}))
-    match = difflib.get_close_matches(loc[-1], names, n=1)
-    return ".".join(loc[:-1] + [match[0]]) if match else None
