@@ -10,8 +10,9 @@ the live view to a thread. `failed` is read every cycle: a sink that cannot go o
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from logs.record import CanFrame, CycleRecord, Event, LoopStats
@@ -61,3 +62,35 @@ class MemorySink:
 
     def close(self) -> None:
         self.closed = True
+
+
+class SinkSet:
+    """The sinks of one run, in the order the loop calls them (the log first), and who closes them.
+
+    Made by `rig.build.sinks` for every mode; iterating gives the loop's list. `log` is the MCAP
+    writer (None: the run keeps no log) so the mode can ask it after the run why it failed."""
+
+    def __init__(self, sinks: Sequence[Sink], log: Sink | None = None, log_path: Path | None = None) -> None:
+        self.sinks = tuple(sinks)
+        self.log = log
+        self.log_path = log_path
+
+    def __iter__(self) -> Iterator[Sink]:
+        return iter(self.sinks)
+
+    def write_stats(self, stats: LoopStats) -> None:
+        for sink in self.sinks:
+            sink.write_stats(stats)
+
+    def close(self, final: LoopStats | None = None) -> None:
+        """The run's last statistics to each sink, then each closed; one sink's error closes the others first."""
+        error: BaseException | None = None
+        for sink in self.sinks:
+            try:
+                if final is not None:
+                    sink.write_stats(final)
+                sink.close()
+            except BaseException as exc:  # noqa: BLE001 - re-raised once every sink is closed
+                error = error or exc
+        if error is not None:
+            raise error

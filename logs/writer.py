@@ -12,9 +12,11 @@ its pipe (the rig died, even by SIGKILL) and then finalizes the file. Errors
 (e.g. ENOSPC) come back through a shared status page that `failed` reads
 without a system call.
 
-`InProcessLogWriter` has the same interface (`logs.sink.Sink`) and writes directly, for
-`rig simulate` where no deadline exists and a process start would cost more
-than the whole log.
+`InProcessLogWriter` has the same interface (`logs.sink.Sink`) and writes directly, where
+no deadline exists and a process start would cost more than the whole log. `DeferredLog`
+(`rig simulate`) keeps what it is given and opens and writes the log when the run ends:
+the loop stays as fast as the CPU allows, and a log that cannot be written leaves the run
+and its summary whole.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import struct
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Self
 
@@ -362,6 +364,53 @@ class InProcessLogWriter(_WriterBase):
             self._sink.finish()
         except OSError as exc:
             self._fail(exc)
+
+
+class DeferredLog:
+    """A log written when the run ends: cycles, events and statistics kept in order until `close`,
+    then handed to the writer `open_writer` makes. `failed` is None until then (nothing to trip on),
+    afterwards one line if the log could not be opened or written."""
+
+    def __init__(self, open_writer: Callable[[], InProcessLogWriter | LogWriter]) -> None:
+        self._open = open_writer
+        self._items: list[tuple[CycleRecord | Event | LoopStats, Sequence[CanFrame]]] = []
+        self._failed: str | None = None
+        self._closed = False
+
+    @property
+    def failed(self) -> str | None:
+        return self._failed
+
+    def write_cycle(self, record: CycleRecord, frames: Sequence[CanFrame] = ()) -> None:
+        self._items.append((record, frames))
+
+    def write_event(self, event: Event) -> None:
+        self._items.append((event, ()))
+
+    def write_stats(self, stats: LoopStats) -> None:
+        self._items.append((stats, ()))
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        items, self._items = self._items, []
+        try:
+            writer = self._open()
+        except (OSError, LogOpenError) as exc:
+            self._failed = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            return
+        try:
+            for item, frames in items:
+                if isinstance(item, CycleRecord):
+                    writer.write_cycle(item, frames)
+                elif isinstance(item, Event):
+                    writer.write_event(item)
+                else:
+                    writer.write_stats(item)
+        finally:
+            writer.close()
+        self._failed = writer.failed
 
 
 def describe_write_error(exc: OSError, path: str) -> str:

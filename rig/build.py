@@ -2,7 +2,7 @@
 
 The only place that maps the config: `rig_loop(config, io, clock, sinks=...)` makes the loop
 that `rig simulate`, `rig run`, the benchmarks and the tests run, around whichever devices
-(`simulated_rig`, `can_rig`), clock and sinks the mode brings.
+(`simulated_rig`, `can_rig`), clock and sinks (`sinks(config, mode, ...)`) the mode brings.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import replace
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 from controllers.estimator import EstimatorParams, build_estimator
@@ -20,7 +21,8 @@ from controllers.registry import ControllerSettings, build_controller, build_tra
 from controllers.trajectories import ApproachLimits
 from controllers.types import Controller, CylinderParams, Trajectory, ValveLayout
 from controllers.valve_compensation import ValveCompensation, ValveCompensationParams
-from logs.sink import Sink
+from logs.record import Event, EventLevel
+from logs.sink import Sink, SinkSet
 from plant_emulator.friction import FrictionParams
 from plant_emulator.model import PlantParams, PlantState
 from plant_emulator.plant import Plant
@@ -275,6 +277,47 @@ def simulated_rig(config: cfg.RigConfig, duration_s: float | None = None) -> Sim
 def run_length_s(config: cfg.RigConfig, duration_s: float | None = None) -> float:
     """Simulated seconds a run of the configured case lasts at most (duration_s overrides)."""
     return duration_s if duration_s is not None else config.trajectory.length_s() + config.trajectory.hold_s
+
+
+# -- the sinks -------------------------------------------------------------------------------
+
+# How each mode writes its MCAP log: another process (a real-time loop: the writer stalls for
+# milliseconds on a chunk), in this process as it runs, or all at once when the run ends (rig simulate:
+# no deadline, and the loop stays as fast as the CPU allows).
+LOG_WRITING = {"run": "process", "simulate": "after", "commission": "in_process"}
+
+
+def sinks(config: cfg.RigConfig, mode: str, *, log_path: Path | None = None, live_view: bool = False,
+          extra: Sequence[Sink] = ()) -> SinkSet:
+    """The sinks of one run of every mode (run, simulate, commission-STEP; test cases and the service
+    run these): the MCAP log at log_path (None: no log) opened with the config, calibration and version
+    and the widened safety limits as its first events, the live Rerun view, then `extra` (the mode's
+    progress lines, the service's live stream). The caller closes the set (`SinkSet.close`)."""
+    from logs.writer import DeferredLog
+    from rig.run_log import open_run_log
+
+    writing = LOG_WRITING.get(mode.split("-", 1)[0])
+    if writing is None:
+        raise ValueError(f"unknown mode {mode!r} (a log is written for {', '.join(LOG_WRITING)})")
+    log: Sink | None = None
+    if log_path is not None:
+        path = log_path
+        if writing == "after":
+            log = DeferredLog(lambda: open_run_log(config, path, mode, in_process=True))
+        else:
+            log = open_run_log(config, path, mode, in_process=writing == "in_process")
+        for line in config.widened_limits():
+            log.write_event(Event(0.0, EventLevel.WARNING, "safety.widen", line))
+    chosen: list[Sink] = [log] if log is not None else []
+    if live_view:
+        from logs.live import LiveView
+
+        try:
+            chosen.append(LiveView(application_id=f"rig-{mode}"))
+        except BaseException:
+            SinkSet(chosen).close()   # the log opened, nothing ran: an empty log, closed
+            raise
+    return SinkSet([*chosen, *extra], log=log, log_path=log_path)
 
 
 # -- the loop --------------------------------------------------------------------------------

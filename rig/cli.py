@@ -259,34 +259,15 @@ def _simulate(args: argparse.Namespace) -> int:
     # a second one while the log is written only repeats the request. The handlers are restored afterwards
     # (main() also runs in process: ignored signals would be inherited by everything it starts later).
     with stop_on_signals(lambda name: stop.request(f"e-stop: {name}")):
-        outcome = simulate(config, write_log=False, stop=stop)
-        log_error = _write_simulation_log(config, outcome, path) if path is not None else None
+        outcome = simulate(config, log_path=path, stop=stop)
         _print_summary(outcome.summary, args.json)
     if outcome.trip:
         print(f"rig simulate: TRIP: {outcome.trip}", file=sys.stderr)
         return EXIT_TRIP
-    if log_error:
-        print(f"rig simulate: {log_error}", file=sys.stderr)
+    if "log_error" in outcome.summary:
+        print(f"rig simulate: {outcome.summary['log_error']}", file=sys.stderr)
         return EXIT_USER_ERROR
     return EXIT_OK
-
-
-def _write_simulation_log(config, outcome, path) -> str | None:
-    """Write the simulated run's log; on failure say what the file holds (the summary is printed anyway)."""
-    from logs.writer import LogOpenError
-    from rig.log_target import what_the_log_holds
-    from rig.run import widened_limit_events
-    from rig.run_log import write_simulation_log
-
-    outcome.result.events[:0] = widened_limit_events(config)
-    try:
-        write_simulation_log(config, outcome.result, path)
-    except (OSError, LogOpenError) as exc:
-        error = f"{_one_line(exc)}; {what_the_log_holds(path)}"
-        outcome.summary["log_error"] = error
-        return error
-    outcome.summary["log"] = str(path)
-    return None
 
 
 def _run(args: argparse.Namespace) -> int:

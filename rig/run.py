@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopStats
-from logs.sink import Sink
+from logs.sink import Sink, SinkSet
 from rig import build
 from rig.clock import SimulatedClock, WallClock, release_realtime
 from rig.config import ConfigError, RigConfig
@@ -23,38 +23,32 @@ from rig.loop import RigLoop, StopRequest
 from rig.outcome import RunOutcome, summarize_run
 from rig.process import claim_realtime, stop_on_signals
 from rig.rig_io import DeviceReport
-from rig.run_log import log_path_for, open_run_log
+from rig.run_log import log_path_for
 
 
 def run(
     config: RigConfig, duration_s: float | None = None, log_path: str | Path | None = None,
     write_log: bool = True, live_view: bool = False, progress: bool = True, restore_signals: bool = True,
+    extra_sinks: Sequence[Sink] = (),
 ) -> RunOutcome:
     """restore_signals=False (the command line): SIGINT/SIGTERM are ignored once the run is safe
-    and its log closed (see rig.process.stop_on_signals)."""
+    and its log closed (see rig.process.stop_on_signals). extra_sinks: after the log and the live view
+    (`build.sinks`); they are closed with them."""
     stop = StopRequest()
     io = build.can_rig(config)
     rt = config.loop.realtime
     clock = SimulatedClock() if config.loop.lockstep else WallClock(spin_s=rt.spin_s)
     _open_bus(io)
-    writer = None
     path = None
     try:
         if write_log and config.logging.enabled:
             path = log_path_for(config, "run", log_path)
-            writer = open_run_log(config, path, "run", in_process=False)
-            for event in widened_limit_events(config):
-                writer.write_event(event)
+        sinks = build.sinks(config, "run", log_path=path, live_view=live_view, extra=extra_sinks)
     except BaseException:
         io.close()   # nothing was armed: the bus was only opened
         raise
-    logs: list[Sink] = [writer] if writer is not None else []
-    if live_view:
-        from logs.live import LiveView
-
-        logs.append(LiveView(application_id="rig-run"))
-    reporter = _Progress(logs, enabled=progress, period_s=config.loop.period_s)
-    loop = build.rig_loop(config, io, clock, sinks=[*logs, reporter], stop=stop, duration_s=duration_s)
+    reporter = _Progress(sinks, enabled=progress, period_s=config.loop.period_s)
+    loop = build.rig_loop(config, io, clock, sinks=[*sinks, reporter], stop=stop, duration_s=duration_s)
     granted = claim_realtime(rt, "loop", lockstep=config.loop.lockstep)
     for note in (*io.notes, *granted.notes):
         reporter.warn(note)
@@ -65,10 +59,7 @@ def run(
             release_realtime(granted)
             io.make_safe()
             device_report = io.close()
-            final = _final_stats(loop, device_report)
-            for sink in logs:
-                sink.write_stats(final)
-                sink.close()
+            sinks.close(_final_stats(loop, device_report))
     summary = summarize_run(result.records, result.events, config)
     summary.update(
         wall_s=result.wall_s,
@@ -78,14 +69,9 @@ def run(
     )
     if path is not None:
         summary["log"] = str(path)
-        if writer is not None and writer.failed:
-            summary.update(_log_failure(writer, path, config.loop.period_s))
+        if sinks.log is not None and sinks.log.failed:
+            summary.update(_log_failure(sinks.log, path, config.loop.period_s))
     return RunOutcome(summary=summary, trip=result.trip, result=result, log_path=path)
-
-
-def widened_limit_events(config: RigConfig) -> list[Event]:
-    """Each safety limit allowed past its ordinary bound, as a warning at the log's start."""
-    return [Event(0.0, EventLevel.WARNING, "safety.widen", line) for line in config.widened_limits()]
 
 
 def _open_bus(io) -> None:
@@ -126,7 +112,7 @@ def _final_stats(loop: RigLoop, report: DeviceReport) -> LoopStats:
 class _Progress:
     """A sink: one line a second while running, and loop statistics to the logs at the same rate."""
 
-    def __init__(self, logs: Sequence[Sink], enabled: bool, period_s: float) -> None:
+    def __init__(self, logs: SinkSet, enabled: bool, period_s: float) -> None:
         self.logs = logs
         self.enabled = enabled
         self.every = max(1, int(round(1.0 / period_s)))
@@ -159,8 +145,7 @@ class _Progress:
             t_s=record.t_s, cycles=record.cycle, overruns=self._overruns, frames_lost=self._lost,
             lateness_p50_s=float(p50), lateness_p99_s=float(p99), lateness_max_s=float(worst),
         )
-        for sink in self.logs:
-            sink.write_stats(stats)
+        self.logs.write_stats(stats)
         if self.enabled:
             print(f"t {record.t_s:7.2f} s  max|e| {self._max_error * 1e3:6.2f} mm  lateness p50 {p50 * 1e6:6.0f} us "
                   f"p99 {p99 * 1e6:6.0f} us  overruns {self._overruns}  frames lost {self._lost}", file=sys.stderr)

@@ -9,7 +9,6 @@ from pathlib import Path
 
 from logs.writer import open_log_writer
 from rig.config import RigConfig, config_to_yaml
-from rig.loop import LoopResult
 
 
 def software_version() -> str:
@@ -49,19 +48,3 @@ def open_run_log(config: RigConfig, path: Path, mode: str, in_process: bool):
         {"mode": mode, "controller": config.controller.name, "layout": config.plant.valve.layout},
         in_process=in_process,
     )
-
-
-def write_simulation_log(config: RigConfig, result: LoopResult, explicit: str | Path | None) -> Path:
-    """Simulation logs are written after the run: the loop stays as fast as the CPU allows."""
-    path = log_path_for(config, "simulate", explicit)
-    writer = open_run_log(config, path, "simulate", in_process=True)
-    try:
-        for event in result.events:
-            writer.write_event(event)
-        for record in result.records:
-            writer.write_cycle(record)
-    finally:
-        writer.close()
-    if writer.failed:
-        raise OSError(writer.failed)
-    return path

@@ -28,7 +28,7 @@ from rig.config import ConfigError, RigConfig
 from rig.loop import StopRequest
 from rig.outcome import records_to_columns
 from rig.rig_io import RigIO
-from rig.run_log import log_path_for, open_run_log
+from rig.run_log import log_path_for
 from rig.sim_io import SimulatedRig
 
 Columns = dict[str, np.ndarray]
@@ -131,24 +131,24 @@ class Session:
             io = _ValveDisabled(io)
         lockstep = self.sim or self._io_factory is not None or config.loop.lockstep
         clock = SimulatedClock() if lockstep else WallClock(spin_s=config.loop.realtime.spin_s)
-        writer, path = None, None
+        path = None
         if config.logging.enabled:
             mode = f"commission-{step}"
             stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
             path = log_path_for(config, mode, Path(config.logging.directory) / f"{stamp}-{mode}-{label}.mcap")
-            writer = open_run_log(config, path, mode, in_process=True)
+        sinks = build.sinks(config, f"commission-{step}", log_path=path,
+                            extra=[_Progress(self, step, label, config.loop.period_s, self.progress)])
+        if path is not None:
             self.logs.append(path)
-        sinks = [s for s in (writer, _Progress(self, step, label, config.loop.period_s, self.progress)) if s is not None]
         # A motion's reference starts where the piston is (no approach); a controller run approaches its start.
-        loop = build.rig_loop(config, io, clock, sinks=sinks, stop=self._stop, motion=motion,
+        loop = build.rig_loop(config, io, clock, sinks=list(sinks), stop=self._stop, motion=motion,
                               soft_limits_m=soft_limits_m)
         try:
             result = loop.run()
         finally:
             io.make_safe()
             io.close()
-            if writer is not None:
-                writer.close()
+            sinks.close()
         return MotionRun(records_to_columns(result.records), result.trip, path, result.events)
 
     def run_controller(self, step: str, label: str, config: RigConfig) -> MotionRun:

@@ -124,6 +124,8 @@ def _run_sim(config: RigConfig, case_dir: Path, result: CaseResult) -> None:
     result.summary = _plain(outcome.summary)
     result.trip = outcome.trip
     result.log_path = str(outcome.log_path) if outcome.log_path else None
+    if "log_error" in outcome.summary:
+        result.error = f"log: {outcome.summary['log_error']}"
 
 
 # ------------------------------------------------------------------- processes
