@@ -442,7 +442,7 @@ class Simulate(_Section):
     sensors: Literal["ideal", "modelled"] = "ideal"
     substep_s: float = Field(2.5e-4, ge=1e-7, le=0.1)
     # The plant's integrator: numba (fast steps, ~1 s to load once per process), plain python
-    # (no start-up), or auto: python for short runs, numba once it pays (plant_emulator.plant.choose_kernel).
+    # (no start-up), or auto: python until its measured cost says numba pays (plant_emulator.plant.RentOrBuy).
     plant_kernel: Literal["auto", "numba", "python"] = "auto"
 
 
