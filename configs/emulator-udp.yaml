@@ -36,8 +36,9 @@ controller:
   poles: [-15, -15, -15]
   kappa: 100
   x1max_m: 0.5
-  mu: 0.75
-  eta: 0.70
+  eq24:                          # each law's own parameters: controller.<law>.* (eq17/eq20: q, pb_set_pa; pid)
+    mu: 0.75
+    eta: 0.70
 
 trajectory:
   kind: cosine

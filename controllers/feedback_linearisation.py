@@ -68,6 +68,7 @@ from pneumatics import flow
 from pneumatics.cylinder import chamber_lengths
 
 from ._common import check_gains, check_layout, saturate
+from .params import check_params, param
 from .types import Command, CylinderParams, Reference, State, ValveLayout
 
 _FLOOR_RATIO = 1e-9  # gains below this fraction of the nominal are treated as "no authority"
@@ -90,15 +91,12 @@ class LinearisingParams:
 class TwoValveParams(LinearisingParams):
     """q > 0: decay rate of z4 = Pb [1/s]; pb_set_pa: the level it decays to (0 = paper's V2 = 0)."""
 
-    q: float = 10.0
-    pb_set_pa: float = 3.5e5
+    q: float = param(10.0, gt=0.0, le=1e6, doc="decay rate of z4 = Pb [1/s]")
+    pb_set_pa: float = param(3.5e5, ge=0.0, le=5e6, doc="chamber B pressure to hold (0 = the paper's V2 = 0)")
 
     def __post_init__(self) -> None:
         LinearisingParams.__post_init__(self)
-        if not (self.q > 0.0 and math.isfinite(self.q)):
-            raise ValueError(f"q must be a positive finite rate in 1/s, got {self.q}")
-        if not (self.pb_set_pa >= 0.0 and math.isfinite(self.pb_set_pa)):
-            raise ValueError(f"pb_set_pa must be an absolute pressure >= 0, got {self.pb_set_pa}")
+        check_params(self)
 
 
 class _Linearising:

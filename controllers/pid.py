@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 from ._common import saturate
+from .params import check_params, param
 from .types import Command, CylinderParams, Reference, State, ValveLayout
 
 GAIN_NAMES = ("kp", "ki", "kd", "kdd", "kv", "ka", "kw")
@@ -52,24 +53,20 @@ class PidParams:
     ka [m/(m/s^2)], kw [m/(m/s^3)] on omega. f_mean: the flow function's mean (as in (19)).
     """
 
-    kp: float | None = None
-    ki: float | None = None
-    kd: float | None = None
-    kdd: float | None = None
-    kv: float | None = None
-    ka: float | None = None
-    kw: float | None = None
-    integral_limit_m: float = 3e-4
-    bandwidth_rad_s: float = 30.0
+    kp: float | None = param(None, ge=0.0, le=1e3, doc="m of spool per m of error")
+    ki: float | None = param(None, ge=0.0, le=1e3)
+    kd: float | None = param(None, ge=0.0, le=1e3, doc="velocity error")
+    kdd: float | None = param(None, ge=0.0, le=1e3, doc="acceleration error (from the pressures)")
+    kv: float | None = param(None, ge=0.0, le=1e3, doc="velocity feed-forward")
+    ka: float | None = param(None, ge=0.0, le=1e3, doc="acceleration feed-forward")
+    kw: float | None = param(None, ge=0.0, le=1e3, doc="feed-forward on omega (jerk + Kf/M acceleration)")
+    integral_limit_m: float = param(3e-4, ge=0.0, le=0.05)
+    # None: PID_BANDWIDTH_RATIO x the fastest tracking pole (the registry derives it from the poles)
+    bandwidth_rad_s: float | None = param(None, gt=0.0, le=1e4)
     f_mean: float = 0.75
 
     def __post_init__(self) -> None:
-        for name in (*GAIN_NAMES, "integral_limit_m"):
-            value = getattr(self, name)
-            if value is not None and not (value >= 0.0 and math.isfinite(value)):
-                raise ValueError(f"PID gain {name} must be a finite number >= 0, got {value}")
-        if not (self.bandwidth_rad_s > 0.0 and math.isfinite(self.bandwidth_rad_s)):
-            raise ValueError(f"bandwidth_rad_s must be positive, got {self.bandwidth_rad_s}")
+        check_params(self)
         if not 0.0 < self.f_mean <= 1.0:
             raise ValueError(f"f_mean must be in (0, 1], got {self.f_mean}")
 
@@ -81,7 +78,7 @@ class PidParams:
 class PvaController:
     """PID + velocity/acceleration state feedback + feed-forward, output clamped to the spool limit."""
 
-    def __init__(self, cylinder: CylinderParams, params: PidParams = PidParams()) -> None:
+    def __init__(self, cylinder: CylinderParams, params: PidParams) -> None:
         self.layout: ValveLayout = cylinder.layout
         self.params = params
         self._umax = cylinder.max_spool_m
@@ -97,6 +94,13 @@ class PvaController:
                            * cylinder.discharge_coefficient * cylinder.sonic_coefficient * width
                            * params.f_mean * cylinder.supply_pa / sqrt_t)
         self._fixed = None if params.derived else tuple(getattr(params, n) for n in GAIN_NAMES)
+        if params.bandwidth_rad_s is not None:
+            self._bandwidth = params.bandwidth_rad_s
+        elif params.derived:
+            raise ValueError("bandwidth_rad_s: derived gains need a bandwidth (build_controller derives it "
+                             "from the tracking poles)")
+        else:
+            self._bandwidth = math.nan   # every gain given: the bandwidth is not used
         self.reset()
 
     def reset(self) -> None:
@@ -115,7 +119,7 @@ class PvaController:
         pb = x4 if x4 == x4 else self._mid_pa
         kq = self._flow_gain * (1.0 / la + 1.0 / lb)
         stiffness = self._k * (self._aa * pa / la + self._ab * pb / lb)
-        m, w = self._mass, p.bandwidth_rad_s
+        m, w = self._mass, self._bandwidth
         derived = (4.0 * m * w**3 / kq, m * w**4 / kq, max(0.0, 6.0 * m * w * w - stiffness) / kq,
                    max(0.0, 4.0 * m * w - self._kf) / kq, stiffness / kq, 0.0, m / kq)
         return tuple(derived[i] if getattr(p, name) is None else getattr(p, name)

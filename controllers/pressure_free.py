@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 from ._common import check_gains, check_layout, saturate
+from .params import check_params, param
 from .types import Command, CylinderParams, Reference, State, ValveLayout
 
 
@@ -25,16 +26,13 @@ class PressureFreeParams:
     """K1, K2 of V (K3 is not used); mu, eta: the assumed Pa/Ps, Pb/Ps; f_mean of (19)."""
 
     gains: tuple[float, float, float] = (3375.0, 675.0, 43.5)
-    mu: float = 0.75
-    eta: float = 0.70
+    mu: float = param(0.75, gt=0.0, le=1.0, doc="assumed Pa / Ps (a pressure fraction of the supply)")
+    eta: float = param(0.70, gt=0.0, le=1.0, doc="assumed Pb / Ps")
     f_mean: float = 0.75
 
     def __post_init__(self) -> None:
         check_gains(self.gains)
-        for name in ("mu", "eta"):
-            value = getattr(self, name)
-            if not 0.0 < value <= 1.0:
-                raise ValueError(f"{name} is a pressure fraction of Ps and must be in (0, 1], got {value}")
+        check_params(self)
         if not 0.0 < self.f_mean <= 1.0:
             raise ValueError(f"f_mean must be in (0, 1], got {self.f_mean}")
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 from .estimator import EstimatorParams, SlidingPolyFit, TrackingObserver, build_estimator
 from .feedback_linearisation import (
@@ -19,7 +20,8 @@ from .friction import FrictionCompensation, FrictionCompensationParams
 from .gains import gains_from_poles, validate_poles
 from .observer import ForceObserver, ForceObserverParams, observer_bandwidth
 from .observer_compensation import HOLD_WINDOW_M, HoldParams, ObserverCompensation
-from .pid import PidParams, PvaController
+from .params import parameters
+from .pid import PidParams, PvaController, pid_bandwidth
 from .pressure_free import PressureFree5Port, PressureFreeParams
 from .trajectories import TRAJECTORY_KINDS, build_trajectory
 from .types import Controller, CylinderParams
@@ -27,13 +29,9 @@ from .types import Controller, CylinderParams
 COMPENSATION_MODES = ("off", "paper", "observer")
 SETTLE_RATIO = 4.0     # reference at rest: the position loop's poles this much faster than the tracking poles
 RELEASE_RATIO = 2.5    # after a breakaway: the force loop this much faster than the observer (by measurement)
-# The observer feeds a known force into the acceleration the laws feed back (the PVA's pressure
-# feedback included); the pressure-free law (24) has neither an acceleration term nor pressures.
-_OBSERVER_LAWS = ("feedback_linearisation_5port", "feedback_linearisation_two_valve", "simplified_5port",
-                  "simplified_two_valve", "pid")
 
 __all__ = ["ControllerSettings", "COMPENSATION_MODES", "build_controller", "build_trajectory", "build_estimator_for",
-           "CONTROLLER_NAMES", "ALIASES", "TRAJECTORY_KINDS"]
+           "CONTROLLER_NAMES", "LAWS", "Law", "law_named", "TRAJECTORY_KINDS"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,15 +46,8 @@ class ControllerSettings:
     hold: HoldParams | None = None                   # None: derived (derived_hold), with these two:
     hold_window_m: float = HOLD_WINDOW_M
     hold_enabled: bool = True
-    # simplified and pressure-free laws
-    f_mean: float = 0.75
-    mu: float = 0.75
-    eta: float = 0.70
-    # two-valve laws
-    q: float = 10.0
-    pb_set_pa: float = 3.5e5
-    # baseline and estimation
-    pid: PidParams = field(default_factory=PidParams)
+    # each law's own parameters by its key (Law.key: eq24 -> {"mu": 0.8}); a law not named gets its defaults
+    law_params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
 
     def __post_init__(self) -> None:
@@ -69,64 +60,86 @@ class ControllerSettings:
         object.__setattr__(self, "friction_compensation", mode)
         if not isinstance(self.friction, FrictionCompensationParams):
             raise ValueError("settings.friction must be a FrictionCompensationParams")
-        if not isinstance(self.pid, PidParams):
-            raise ValueError("settings.pid must be a PidParams")
         if not (self.hold_window_m > 0.0 and math.isfinite(self.hold_window_m)):
             raise ValueError(f"hold_window_m must be a positive length, got {self.hold_window_m}")
         if not isinstance(self.estimator, EstimatorParams):
             raise ValueError("settings.estimator must be an EstimatorParams")
+        unknown = sorted(set(self.law_params) - set(LAWS))
+        if unknown:
+            raise ValueError(f"law_params: {', '.join(unknown)} is no law's key; the keys are {', '.join(LAWS)}")
+
+
+Builder = Callable[[CylinderParams, ControllerSettings, Mapping[str, Any]], Controller]
+
+
+@dataclass(frozen=True, slots=True)
+class Law:
+    """One control law: its key (the name a config writes, and its section controller.<key>.*), how to
+    build it, and its own parameter dataclass (its `param()` fields are the section's keys)."""
+
+    key: str
+    build: Builder                        # (cylinder, settings, the law's own parameters as given) -> law
+    params: type | None = None            # None: the law has no parameters of its own
+    names: tuple[str, ...] = ()           # other names it answers to
+    feeds_back_pressures: bool = False    # the observer compensation needs a law that does
+    summary: str = ""
 
 
 def _gains(cylinder: CylinderParams, settings: ControllerSettings) -> tuple[float, float, float]:
     return gains_from_poles(settings.poles, cylinder.viscous_nspm / cylinder.mass_kg)
 
 
-def _eq16(cylinder: CylinderParams, settings: ControllerSettings) -> Controller:
-    return FeedbackLinearisation5Port(cylinder, LinearisingParams(_gains(cylinder, settings), settings.f_mean))
+def _eq16(cylinder: CylinderParams, settings: ControllerSettings, params: Mapping[str, Any]) -> Controller:
+    return FeedbackLinearisation5Port(cylinder, LinearisingParams(_gains(cylinder, settings)))
 
 
-def _eq19(cylinder: CylinderParams, settings: ControllerSettings) -> Controller:
-    return Simplified5Port(cylinder, LinearisingParams(_gains(cylinder, settings), settings.f_mean))
+def _eq19(cylinder: CylinderParams, settings: ControllerSettings, params: Mapping[str, Any]) -> Controller:
+    return Simplified5Port(cylinder, LinearisingParams(_gains(cylinder, settings)))
 
 
-def _two_valve_params(cylinder: CylinderParams, settings: ControllerSettings) -> TwoValveParams:
-    return TwoValveParams(_gains(cylinder, settings), settings.f_mean, settings.q, settings.pb_set_pa)
+def _eq17(cylinder: CylinderParams, settings: ControllerSettings, params: Mapping[str, Any]) -> Controller:
+    return FeedbackLinearisationTwoValve(cylinder, TwoValveParams(_gains(cylinder, settings), **params))
 
 
-def _eq17(cylinder: CylinderParams, settings: ControllerSettings) -> Controller:
-    return FeedbackLinearisationTwoValve(cylinder, _two_valve_params(cylinder, settings))
+def _eq20(cylinder: CylinderParams, settings: ControllerSettings, params: Mapping[str, Any]) -> Controller:
+    return SimplifiedTwoValve(cylinder, TwoValveParams(_gains(cylinder, settings), **params))
 
 
-def _eq20(cylinder: CylinderParams, settings: ControllerSettings) -> Controller:
-    return SimplifiedTwoValve(cylinder, _two_valve_params(cylinder, settings))
+def _eq24(cylinder: CylinderParams, settings: ControllerSettings, params: Mapping[str, Any]) -> Controller:
+    return PressureFree5Port(cylinder, PressureFreeParams(_gains(cylinder, settings), **params))
 
 
-def _eq24(cylinder: CylinderParams, settings: ControllerSettings) -> Controller:
-    return PressureFree5Port(
-        cylinder, PressureFreeParams(_gains(cylinder, settings), settings.mu, settings.eta, settings.f_mean))
+def _pid(cylinder: CylinderParams, settings: ControllerSettings, params: Mapping[str, Any]) -> Controller:
+    pid = PidParams(**params)
+    if pid.bandwidth_rad_s is None:
+        pid = replace(pid, bandwidth_rad_s=pid_bandwidth(settings.poles))
+    return PvaController(cylinder, pid)
 
 
-def _pid(cylinder: CylinderParams, settings: ControllerSettings) -> Controller:
-    return PvaController(cylinder, settings.pid)
+# Every law, once. A new law: its module (the law and its parameter dataclass) and one row here.
+# The observer feeds a known force into the acceleration the laws feed back (the PVA's pressure
+# feedback included); the pressure-free law (24) has neither an acceleration term nor pressures.
+LAWS: dict[str, Law] = {law.key: law for law in (
+    Law("eq16", _eq16, names=("feedback_linearisation_5port",), feeds_back_pressures=True,
+        summary="(16): feedback linearisation, one 5-port valve"),
+    Law("eq17", _eq17, TwoValveParams, names=("feedback_linearisation_two_valve",), feeds_back_pressures=True,
+        summary="(17)-(18): feedback linearisation, two 3-port valves"),
+    Law("eq19", _eq19, names=("simplified_5port",), feeds_back_pressures=True,
+        summary="(19): the simplified law, one 5-port valve"),
+    Law("eq20", _eq20, TwoValveParams, names=("simplified_two_valve",), feeds_back_pressures=True,
+        summary="(20)-(21): the simplified law, two 3-port valves"),
+    Law("eq24", _eq24, PressureFreeParams, names=("pressure_free_5port",),
+        summary="(24): pressure-free, one 5-port valve"),
+    Law("pid", _pid, PidParams, names=("pva",), feeds_back_pressures=True,
+        summary="the PVA baseline (PID + state feedback)"),
+)}
+_BY_NAME: dict[str, Law] = {name: law for law in LAWS.values() for name in (law.key, *law.names)}
+CONTROLLER_NAMES: tuple[str, ...] = tuple(_BY_NAME)
 
 
-_BUILDERS: dict[str, Callable[[CylinderParams, ControllerSettings], Controller]] = {
-    "feedback_linearisation_5port": _eq16,
-    "feedback_linearisation_two_valve": _eq17,
-    "simplified_5port": _eq19,
-    "simplified_two_valve": _eq20,
-    "pressure_free_5port": _eq24,
-    "pid": _pid,
-}
-ALIASES: dict[str, str] = {
-    "eq16": "feedback_linearisation_5port",
-    "eq17": "feedback_linearisation_two_valve",   # the pair (17)-(18)
-    "eq19": "simplified_5port",
-    "eq20": "simplified_two_valve",               # the pair (20)-(21)
-    "eq24": "pressure_free_5port",
-    "pva": "pid",
-}
-CONTROLLER_NAMES: tuple[str, ...] = tuple(_BUILDERS) + tuple(ALIASES)
+def law_named(name: str) -> Law | None:
+    """The law a controller.name means (its key or one of its other names), else None."""
+    return _BY_NAME.get(name)
 
 
 def build_estimator_for(settings: ControllerSettings) -> TrackingObserver | SlidingPolyFit:
@@ -138,18 +151,24 @@ def build_controller(name: str, cylinder: CylinderParams,
                      settings: ControllerSettings | None = None) -> Controller:
     """A controller by descriptive name or paper alias, optionally wrapped in the friction compensation."""
     settings = settings or ControllerSettings()
-    key = ALIASES.get(name, name)
-    builder = _BUILDERS.get(key)
-    if builder is None:
+    entry = law_named(name)
+    if entry is None:
         raise ValueError(f"unknown controller {name!r}; valid names: {', '.join(CONTROLLER_NAMES)}")
-    law = builder(cylinder, settings)
+    params = settings.law_params.get(entry.key, {})
+    own = {p.name for p in parameters(entry.params)} if entry.params is not None else set()
+    for key in params:
+        if key not in own:
+            raise ValueError(f"{entry.key}.{key}: not a parameter of {entry.key} "
+                             f"({', '.join(sorted(own)) or 'it has none'})")
+    law = entry.build(cylinder, settings, params)
     if settings.friction_compensation == "off":
         return law
     if settings.friction_compensation == "paper":
         return FrictionCompensation(law, cylinder, settings.friction, estimator=build_estimator_for(settings))
-    if key not in _OBSERVER_LAWS:
+    if not entry.feeds_back_pressures:
+        pressures = ", ".join(k for k, entry in LAWS.items() if entry.feeds_back_pressures)
         raise ValueError(f"friction compensation 'observer' needs a law that feeds back the measured "
-                         f"pressures ({', '.join(_OBSERVER_LAWS)}), not {name!r}")
+                         f"pressures ({pressures}), not {name!r}")
     observer = observer_params_for(settings)
     settle = gains_from_poles(tuple(SETTLE_RATIO * complex(p) for p in settings.poles),
                               cylinder.viscous_nspm / cylinder.mass_kg)

@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING, Any, Protocol
 from controllers.estimator import EstimatorParams, build_estimator
 from controllers.friction import FrictionCompensationParams
 from controllers.observer import ForceObserverParams, observer_bandwidth
-from controllers.pid import PidParams, pid_bandwidth
 from controllers.registry import ControllerSettings, build_controller, build_trajectory
 from controllers.trajectories import ApproachLimits
 from controllers.types import Controller, CylinderParams, Trajectory, ValveLayout
@@ -114,11 +113,7 @@ def controller(config: cfg.RigConfig) -> Controller:
         observer=observer_params(config),
         hold_window_m=c.observer.hold_window_m,
         hold_enabled=c.observer.hold,
-        mu=c.mu,
-        eta=c.eta,
-        q=c.q,
-        pb_set_pa=c.pb_set_pa,
-        pid=pid_params(config),
+        law_params=c.law_params(),
         estimator=estimator_params(config),
     )
     try:
@@ -132,13 +127,6 @@ def with_valve_compensation(law: Controller, valve: cfg.Valve) -> Controller:
     """The valve's known null offset and dead band (plant.valve.*, from rig commission) taken out of the command."""
     params = ValveCompensationParams(null_offset_m=valve.null_offset_m, dead_band_m=valve.dead_band_m)
     return ValveCompensation(law, params) if params.active else law
-
-
-def pid_params(config: cfg.RigConfig) -> PidParams:
-    """controller.pid.*: null gains are derived in the controller, a null bandwidth from the poles."""
-    pid = config.controller.pid.model_dump()
-    pid["bandwidth_rad_s"] = pid["bandwidth_rad_s"] or pid_bandwidth(tuple(config.controller.poles))
-    return PidParams(**pid)
 
 
 def observer_params(config: cfg.RigConfig) -> ForceObserverParams:

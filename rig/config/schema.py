@@ -11,11 +11,13 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
+from typing import TYPE_CHECKING, Annotated, Any, Literal, get_args
 
 import yaml
-from pydantic import ConfigDict, Field, field_validator, model_validator
+from pydantic import ConfigDict, Field, create_model, field_validator, model_validator
 
+from controllers.params import parameters
+from controllers.registry import LAWS, Law, law_named
 from rig.config.loading import _deep_merge, read_raw
 from rig.config.validation import ConfigError, _free_form_error, _Section, _validate
 from rig.config.widening import check_cross_ordinary, check_field_ordinary, check_widen_names, safety_limit
@@ -155,20 +157,6 @@ class Emulator(_Section):
 # ---------------------------------------------------------------- controller
 
 
-class Pid(_Section):
-    """PID/PVA baseline gains in spool metres per unit; null = derived from the plant and the poles."""
-
-    kp: float | None = Field(None, ge=0, le=1e3)   # m of spool per m of error
-    ki: float | None = Field(None, ge=0, le=1e3)
-    kd: float | None = Field(None, ge=0, le=1e3)   # velocity error
-    kdd: float | None = Field(None, ge=0, le=1e3)  # acceleration error (from the pressures)
-    kv: float | None = Field(None, ge=0, le=1e3)   # velocity feed-forward
-    ka: float | None = Field(None, ge=0, le=1e3)   # acceleration feed-forward
-    kw: float | None = Field(None, ge=0, le=1e3)   # feed-forward on omega (jerk + Kf/M acceleration)
-    integral_limit_m: float = Field(3.0e-4, ge=0, le=0.05)
-    bandwidth_rad_s: float | None = Field(None, gt=0, le=1e4)   # null: PID_BANDWIDTH_RATIO x the fastest pole
-
-
 class Estimator(_Section):
     """Velocity and acceleration from encoder position (used whenever sensors are real or modelled)."""
 
@@ -189,18 +177,28 @@ class Observer(_Section):
     hold_window_m: float = Field(5.0e-5, gt=0)          # the target window of a positioner (+-)
 
 
-class Controller(_Section):
+def _law_section(law: Law) -> type[_Section]:
+    """controller.<law key>: the law's own parameters, default and bounds as its parameter dataclass declares them."""
+    fields: dict[str, Any] = {}
+    for p in parameters(law.params) if law.params is not None else ():
+        b = p.bounds
+        fields[p.name] = (p.annotation, Field(p.default, description=b.doc or None, gt=b.gt, ge=b.ge, lt=b.lt, le=b.le))
+    doc = f"controller.{law.key}.*: {law.summary or law.key}'s own parameters (controllers.registry.LAWS)."
+    return create_model(f"{law.key.capitalize()}Params", __base__=_Section, __doc__=doc, **fields)
+
+
+_LAW_SECTIONS: dict[str, type[_Section]] = {key: _law_section(law) for key, law in LAWS.items()}
+
+
+class ControllerCommon(_Section):
+    """The keys every law shares; each law's own parameters are the sections controller.<law key>.*."""
+
     name: str = Field("eq16", min_length=1, max_length=100)
     friction_compensation: Literal[False, "paper", "observer"] = False   # true = paper (Section 6)
     observer: Observer = Observer()
     poles: list[Pole] = Field(default_factory=lambda: [-15.0, -15.0, -15.0], min_length=3, max_length=3)
     kappa: float = Field(100.0, ge=0, le=1e6)
     x1max_m: float = Field(0.5, gt=0, le=20)
-    mu: float = Field(0.75, gt=0, lt=1.5)
-    eta: float = Field(0.70, gt=0, lt=1.5)
-    q: float = Field(10.0, gt=0, le=1e6)
-    pb_set_pa: float = Field(3.5e5, ge=0, le=5e6)  # two-valve laws: chamber B pressure to hold (0 = the paper's V2 = 0)
-    pid: Pid = Pid()
 
     @field_validator("friction_compensation", mode="before")
     @classmethod
@@ -208,10 +206,54 @@ class Controller(_Section):
         return "paper" if value is True else value
 
     @model_validator(mode="after")
-    def _stable(self) -> Controller:
+    def _stable(self) -> ControllerCommon:
         if any(p >= 0 for p in self.poles):
             raise ValueError("poles: must all be negative (rad/s) for a stable error dynamics")
         return self
+
+    def law_params(self) -> dict[str, dict[str, Any]]:
+        """Each law's own parameters by its key, as controllers.registry.ControllerSettings takes them."""
+        return {key: getattr(self, key).model_dump() for key in _LAW_SECTIONS}
+
+    @classmethod
+    def unknown_key_hint(cls, where: str, rest: list[str]) -> str | None:
+        """A law's parameter written where it does not belong: name the law(s) that own it."""
+        if len(rest) == 1 and rest[0] not in _LAW_SECTIONS:
+            other = law_named(rest[0])
+            if other is not None:
+                return f"{rest[0]} is another name of the law {other.key}: its parameters are {where}.{other.key}.*"
+            owners = _owners(rest[0])
+            if owners:
+                return (f"{rest[0]} is a parameter of {_laws(owners)}: "
+                        f"write {where}.{owners[0]}.{rest[0]}")
+        if len(rest) == 2 and rest[0] in _LAW_SECTIONS:
+            law, key = rest
+            owners = [owner for owner in _owners(key) if owner != law]
+            own = ", ".join(_LAW_SECTIONS[law].model_fields)
+            if owners:
+                return (f"{key} belongs to {_laws(owners)} ({where}.{owners[0]}.{key}), not to {law}"
+                        + (f" (whose parameters are {own})" if own else " (which has no parameters of its own)"))
+            if not own:
+                return f"the law {law} has no parameters of its own"
+        return None
+
+
+def _laws(keys: list[str]) -> str:
+    return f"the law {keys[0]}" if len(keys) == 1 else f"the laws {', '.join(keys[:-1])} and {keys[-1]}"
+
+
+def _owners(key: str) -> list[str]:
+    """The laws that have a parameter of this name."""
+    return [law for law, section in _LAW_SECTIONS.items() if key in section.model_fields]
+
+
+# controller.*: the shared keys and one section per law of controllers.registry.LAWS (a new law adds its own).
+if TYPE_CHECKING:
+    Controller = ControllerCommon
+else:
+    Controller = create_model(
+        "Controller", __base__=ControllerCommon, __doc__=ControllerCommon.__doc__,
+        **{key: (section, Field(default_factory=section)) for key, section in _LAW_SECTIONS.items()})
 
 
 class Approach(_Section):

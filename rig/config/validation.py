@@ -119,6 +119,9 @@ def _one_line(exc: ValidationError, model: type[BaseModel], prefix: str) -> str:
     loc = [str(part) for part in error["loc"]]
     key = ".".join(([prefix] if prefix else []) + loc) or prefix or "config"
     if error["type"] == "extra_forbidden":
+        said = _section_hint(model, loc)
+        if said:
+            return f"{key}: unknown key; {said}"
         hint = _close_key(model, loc)
         return f"{key}: unknown key" + (f" (did you mean {hint}?)" if hint else "")
     message = error["msg"].removeprefix("Value error, ")
@@ -159,3 +162,20 @@ def _close_key(model: type[BaseModel], loc: list[str]) -> str | None:
     names = list(getattr(current, "model_fields", {}))
     match = difflib.get_close_matches(loc[-1], names, n=1)
     return ".".join(loc[:-1] + [match[0]]) if match else None
+
+
+def _section_hint(model: type[BaseModel], loc: list[str]) -> str | None:
+    """What a section along loc says about an unknown key below it (its classmethod
+    ``unknown_key_hint(where, rest)``; e.g. the controller names the law a parameter belongs to)."""
+    current: Any = model
+    for depth, part in enumerate(loc):
+        hint = getattr(current, "unknown_key_hint", None)
+        if hint is not None:
+            said = hint(".".join(loc[:depth]), loc[depth:])
+            if said:
+                return str(said)
+        field = getattr(current, "model_fields", {}).get(part)
+        if field is None or not isinstance(field.annotation, type) or not issubclass(field.annotation, BaseModel):
+            return None
+        current = field.annotation
+    return None

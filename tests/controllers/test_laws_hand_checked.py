@@ -141,7 +141,7 @@ def test_every_law_saturates_and_reports_the_request():
     far = Reference(0.4, 0.0, 0.0, 0.0)
     state = State(-0.3, 0.0, 3e5, 3e5)
     for law in (FeedbackLinearisation5Port(small), Simplified5Port(small), PressureFree5Port(small),
-                PvaController(small), FeedbackLinearisationTwoValve(small2), SimplifiedTwoValve(small2)):
+                PvaController(small, PidParams(bandwidth_rad_s=30.0)), FeedbackLinearisationTwoValve(small2), SimplifiedTwoValve(small2)):
         command = law.update(0.0, state, far)
         assert all(abs(u) <= 1e-5 for u in command.spool_m)
         assert command.spool_m[0] == 1e-5  # the push towards +x1

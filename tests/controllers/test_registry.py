@@ -67,10 +67,14 @@ def test_bad_settings_are_refused():
         ControllerSettings(poles=(-1.0, 2.0, -3.0))
     with pytest.raises(ValueError, match="contain 1"):
         ControllerSettings(friction=FrictionCompensationParams(correction_max=0.5))
-    with pytest.raises(ValueError, match="q must be"):
-        build_controller("eq17", TWO, ControllerSettings(q=0.0))
-    with pytest.raises(ValueError, match="mu"):
-        build_controller("eq24", FIVE, ControllerSettings(mu=1.5))
+    with pytest.raises(ValueError, match="q: must be greater than 0"):
+        build_controller("eq17", TWO, ControllerSettings(law_params={"eq17": {"q": 0.0}}))
+    with pytest.raises(ValueError, match="mu: must be less than or equal to 1"):
+        build_controller("eq24", FIVE, ControllerSettings(law_params={"eq24": {"mu": 1.5}}))
+    with pytest.raises(ValueError, match="eq24.q: not a parameter of eq24"):
+        build_controller("eq24", FIVE, ControllerSettings(law_params={"eq24": {"q": 5.0}}))
+    with pytest.raises(ValueError, match="law_params: eq99 is no law's key"):
+        ControllerSettings(law_params={"eq99": {}})
     with pytest.raises(ValueError, match="unknown estimator"):
         EstimatorParams(kind="kalman")
 

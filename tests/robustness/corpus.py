@@ -142,7 +142,7 @@ IMPOSSIBLE = [
     ("emulator.faults.drop_rate=1.5", "emulator.faults.drop_rate"),
     ("emulator.sensors.encoder_resolution_m=0", "emulator.sensors.encoder_resolution_m"),
     ("controller.poles=[1,-15,-15]", "controller.poles"), ("controller.poles=[-15,-15]", "controller.poles"),
-    ("controller.mu=0", "controller.mu"), ("estimator.window=2", "estimator.window"),
+    ("controller.eq24.mu=0", "controller.eq24.mu"), ("estimator.window=2", "estimator.window"),
     ("trajectory.duration_s=0", "trajectory.duration_s"), ("trajectory.duration_s=-2", "trajectory.duration_s"),
     ("trajectory.duration_s=1e12", "trajectory.duration_s"), ("trajectory.hold_s=1e300", "trajectory.hold_s"),
     ("trajectory.amplitude_m=-1", "trajectory.amplitude_m"),
