@@ -223,7 +223,7 @@ def _report(result: StepResult, breakaways: list[Breakaway], ramps: list, fit: i
     result.tables.append(("fits", ["quantity", "value", "residual"], [
         ["static friction (mean)", f"{float(np.mean(static_values)):.1f} N", f"spread {np.ptp(static_values):.1f} N"],
         ["Coulomb friction", f"{fit.coulomb_n:.1f} N", f"rms {fit.residual_rms_n:.2f} N over {len(fit.points)} runs"],
-        ["viscous coefficient", f"{fit.viscous_nspm:.1f} N s/m", ""],
+        ["viscous coefficient", f"{fit.viscous_nspm:.1f} N s/m", "same fit as Coulomb"],
         ["moving mass", f"{mass.mass_kg:.2f} kg",
          f"rms {mass.residual_rms_m * 1e3:.2f} mm over {window.samples} samples"],
     ]))

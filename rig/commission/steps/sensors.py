@@ -22,11 +22,11 @@ def step_sensors(session: Session, settings: Settings) -> StepResult:
         check(run, "sensors")
     pressures = {"a": c["pressure_a_pa"], "b": c["pressure_b_pa"], "supply": c["pressure_supply_pa"]}
     noise = _noise(session, settings, c, pressures)
-    rows = [["encoder", fmt(noise.encoder_std_counts, "counts"), fmt(noise.encoder_span_counts, "counts span"), ""]]
+    rows = [["encoder", fmt(noise.encoder_std_counts, "counts"), fmt(noise.encoder_span_counts, "counts span")]]
     for name in ("a", "b", "supply"):
         rows.append([f"pressure {name}", fmt(noise.pressure_std_pa[name], "Pa"),
-                     fmt(noise.pressure_mean_pa[name] / 1e5, "bar"), ""])
-    result.tables.append(("valve disabled: noise and levels", ["sensor", "std", "mean", ""], rows))
+                     fmt(noise.pressure_mean_pa[name] / 1e5, "bar")])
+    result.tables.append(("valve disabled: noise and levels", ["sensor", "std", "mean"], rows))
     result.plots.append(Plot("pressures, valve disabled", "t [s]", "p [bar]",
                              [(f"p{n}", c["t_s"], p / 1e5, "-") for n, p in pressures.items()]))
     result.measurements = {

@@ -43,7 +43,7 @@ def step_tune(session: Session, settings: Settings) -> StepResult:
                                                                          "rms e [mm]", "peak |u| [% of max]", "trip"],
                           [[f"-{c['pole']:g} (x3)", c["friction_compensation"] or "off",
                             f"{c['max_error_m'] * 1e3:.2f}", f"{c['rms_error_m'] * 1e3:.2f}",
-                            f"{c['peak_command_m'] / max_spool * 100:.0f}", c["trip"] or ""] for c in candidates]))
+                            f"{c['peak_command_m'] / max_spool * 100:.0f}", c["trip"] or "none"] for c in candidates]))
     overlay = {"controller": {"poles": [-pole] * 3, "friction_compensation": best["friction_compensation"]},
                "estimator": {"bandwidth_rad_s": rounded(settings.bandwidth_rad_s(pole, config.loop.period_s), 1)}}
     # Verification on the rig: approach the start, then the chosen controller on the scaled trajectory.
@@ -60,7 +60,7 @@ def step_tune(session: Session, settings: Settings) -> StepResult:
     rms_error = float(np.sqrt(np.nanmean(error**2))) if error.size else math.nan
     result.tables.append(("verification on the rig", ["controller", "poles", "max |e| [mm]", "rms e [mm]", "trip"],
                           [[config.controller.name, f"-{pole:g} (x3)", f"{max_error * 1e3:.2f}", f"{rms_error * 1e3:.2f}",
-                            run.trip or ""]]))
+                            run.trip or "none"]]))
     result.plots.append(Plot("verification: scaled paper trajectory", "t [s]", "x [mm]", [
         ("reference", c["t_s"], c["theta1_m"] * 1e3, "--"), ("measured", c["t_s"], c["position_m"] * 1e3, "-")]))
     result.logs.append(str(run.log_path))
