@@ -8,7 +8,7 @@ that `rig simulate`, `rig run`, the benchmarks and the tests run, around whichev
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -342,6 +342,15 @@ def rig_loop(
         duration_s = motion.duration_s
     return RigLoop(
         io=io, clock=clock, controller=law, trajectory=reference,
-        estimation=estimation(config, io), safety=SafetySupervisor(limits),
+        estimation=estimation(config, io), safety=SafetySupervisor(limits, _refusal_hint(config, limits, motion)),
         settings=loop_settings(config, reference, duration_s), sinks=sinks, stop=stop,
     )
+
+
+def _refusal_hint(config: cfg.RigConfig, limits: SafetyLimits, motion: Motion | None) -> Callable[[], str] | None:
+    """For the config's own trajectory: the --set that would fit the limits, named in a refusal."""
+    if motion is not None:
+        return None
+    from rig.trajectory_fit import refusal_hint
+
+    return lambda: refusal_hint(config, limits.soft_limits_m)

@@ -7,6 +7,7 @@ puts the valves safe itself. Keeping it pure makes every limit testable alone.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from controllers.types import Reference, State, Trajectory
@@ -25,8 +26,10 @@ class SafetyLimits:
 
 
 class SafetySupervisor:
-    def __init__(self, limits: SafetyLimits) -> None:
+    def __init__(self, limits: SafetyLimits, refusal_hint: Callable[[], str] | None = None) -> None:
+        """refusal_hint: what would fit, appended to a refused trajectory's reason (the config knows its keys)."""
         self.limits = limits
+        self.refusal_hint = refusal_hint
         self._stale_position = 0
         self._stale_pressure = 0
         self._returning_from: float | None = None   # armed outside the soft limits: where it started
@@ -45,10 +48,12 @@ class SafetySupervisor:
         for i in range(samples):
             theta = trajectory.sample(duration * i / (samples - 1)).theta1
             if theta < lo or theta > hi:
-                return (
+                reason = (
                     f"trajectory reaches {theta:+.4f} m at t = {duration * i / (samples - 1):.3f} s, "
                     f"outside safety.soft_limits_m [{lo:g}, {hi:g}]"
                 )
+                hint = self.refusal_hint() if self.refusal_hint is not None else ""
+                return f"{reason}; {hint}" if hint else reason
         return None
 
     def check(
