@@ -223,6 +223,10 @@ def _parser() -> argparse.ArgumentParser:
 
     add_commands(sub)   # rig test, rig sweep
 
+    from rig.service.cli import add_command as add_serve
+
+    add_serve(sub)   # rig serve
+
     p = add("recover", _recover, "rewrite a log cut short (writer killed) into a readable one", config=False)
     p.add_argument("log", help="damaged RUN.mcap")
     p.add_argument("out", help="recovered OUT.mcap")

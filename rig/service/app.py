@@ -1,0 +1,521 @@
+"""The HTTP API (FastAPI): `create_app(...)` is the factory `rig serve` runs on uvicorn.
+
+Every route but /api/health needs `Authorization: Bearer TOKEN`; what a role may do is in
+rig.service.auth. Every state-changing request is written to the audit table with its answer.
+The pages (rig/service/web/, issue #20) are served at / as static files calling this API.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import datetime as dt
+import json
+import time
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from fastapi import Depends, FastAPI, HTTPException, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, Field
+from sqlalchemy import select
+from sqlalchemy.orm import sessionmaker
+from starlette.concurrency import run_in_threadpool
+
+from rig.config import ConfigError
+from rig.service import auth
+from rig.service.jobs import JobRequest, moves_rig, prepare
+from rig.service.live import LiveHub
+from rig.service.scheduler import ACTIVE, FINAL, Scheduler, Settings
+from rig.service.store import Artifact, Audit, Figure, Job, Token, open_store, utcnow
+
+WEB = Path(__file__).resolve().parent / "web"
+MAX_BODY_BYTES = 1 << 20
+PAGE_MAX = 500
+KEEPALIVE_S = 15.0
+MUTATING = ("POST", "PUT", "PATCH", "DELETE")
+
+
+@dataclass
+class Caller:
+    name: str
+    role: str
+
+
+class LeaseRequest(BaseModel):
+    ttl_s: float = Field(..., gt=0, le=86400, description="seconds the lease lasts unless renewed")
+
+
+class ConfirmRequest(BaseModel):
+    answer: str = Field("yes", pattern="^(yes|no)$", description="yes: the motion may go on; no: cancel it")
+
+
+class TokenRequest(BaseModel):
+    name: str = Field(..., min_length=1, max_length=100)
+    role: str = Field(..., pattern="^(viewer|submitter|operator|admin)$")
+
+
+def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
+    """The service's app around its store and scheduler (started and stopped with the app)."""
+    _, sessions = open_store(db_url)
+    hub = LiveHub()
+    scheduler = Scheduler(settings, sessions, hub)
+    if not version:
+        from rig.run_log import software_version
+
+        version = software_version()
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI):
+        scheduler.start()
+        try:
+            yield
+        finally:
+            await run_in_threadpool(scheduler.stop)
+
+    app = FastAPI(title="rig serve", version=version, lifespan=lifespan,
+                  description="The one owner of a servo-pneumatic HIL rig: jobs, history, live data, leases.")
+    app.state.scheduler, app.state.sessions, app.state.hub = scheduler, sessions, hub
+    app.add_middleware(_BodyLimit)
+    _audit_middleware(app, sessions)
+    _error_handlers(app)
+    _routes(app, settings, sessions, scheduler, hub, version)
+    if WEB.is_dir():
+        app.mount("/", StaticFiles(directory=WEB, html=True), name="web")
+    return app
+
+
+# ----------------------------------------------------------------------- auth
+
+
+def _caller_dependency(sessions: sessionmaker):
+    def caller(request: Request) -> Caller:
+        header = request.headers.get("authorization", "")
+        scheme, _, presented = header.partition(" ")
+        if scheme.lower() != "bearer" or not presented.strip():
+            raise HTTPException(401, "a token is needed: Authorization: Bearer TOKEN",
+                                headers={"WWW-Authenticate": "Bearer"})
+        with sessions() as session:
+            row = auth.token_for(session, presented.strip())
+        if row is None:
+            raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
+        request.state.caller = Caller(row.name, row.role)
+        return request.state.caller
+
+    return caller
+
+
+def _need(caller: Caller, role: str, what: str) -> None:
+    if not auth.allows(caller.role, role):
+        raise HTTPException(403, f"{what} needs the role {role} or above (this token is {caller.role})")
+
+
+# ----------------------------------------------------------------- middleware
+
+
+class _BodyLimit:
+    """413 for a body over 1 MiB, declared or streamed (pure ASGI: SSE responses pass untouched)."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = dict(scope.get("headers") or []).get(b"content-length")
+        if declared is not None and declared.isdigit() and int(declared) > MAX_BODY_BYTES:
+            await _too_large(send)
+            return
+        seen = 0
+
+        async def limited():
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > MAX_BODY_BYTES:
+                    raise _BodyTooLarge
+            return message
+
+        try:
+            await self.app(scope, limited, send)
+        except _BodyTooLarge:
+            await _too_large(send)
+
+
+class _BodyTooLarge(Exception):
+    pass
+
+
+async def _too_large(send) -> None:
+    body = json.dumps({"detail": f"request body over {MAX_BODY_BYTES} bytes (1 MiB)"}).encode()
+    await send({"type": "http.response.start", "status": 413,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})
+
+
+def _audit_middleware(app: FastAPI, sessions: sessionmaker) -> None:
+    @app.middleware("http")
+    async def audit(request: Request, call_next):
+        if request.method not in MUTATING:
+            return await call_next(request)
+        response = await call_next(request)
+        caller = getattr(request.state, "caller", None)
+        detail = getattr(request.state, "audit_detail", "")
+
+        def write() -> None:
+            with sessions() as session:
+                session.add(Audit(who=caller.name if caller else "-", role=caller.role if caller else "-",
+                                  method=request.method, path=request.url.path[:500], status=response.status_code,
+                                  detail=str(detail)[:2000]))
+                session.commit()
+
+        await run_in_threadpool(write)
+        return response
+
+
+def _error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = list(exc.errors())
+        request.state.audit_detail = _one_line(errors)
+        return JSONResponse({"detail": request.state.audit_detail, "errors": json.loads(json.dumps(
+            [{k: e.get(k) for k in ("loc", "msg", "type")} for e in errors], default=str))}, status_code=422)
+
+    @app.exception_handler(ConfigError)
+    async def refused(request: Request, exc: ConfigError) -> JSONResponse:
+        request.state.audit_detail = str(exc)
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+
+
+def _one_line(errors: list[dict[str, Any]]) -> str:
+    """The first error as `key: why`, the way the commands say it (body.kind -> kind)."""
+    if not errors:
+        return "invalid request"
+    error = errors[0]
+    loc = [str(p) for p in error.get("loc", ()) if p != "body"]
+    kinds = "run, test, commission, simulate"
+    if error.get("type") == "json_invalid":
+        return f"body: not valid JSON ({error.get('ctx', {}).get('error', error.get('msg'))})"
+    if error.get("type") == "union_tag_not_found":
+        return f"kind: missing (one of {kinds})"
+    if error.get("type") == "union_tag_invalid":
+        return f"kind: {error.get('ctx', {}).get('tag')!r} is not a job kind (one of {kinds})"
+    if loc and loc[0] in ("run", "test", "commission", "simulate"):
+        loc = loc[1:]   # the union's member name, not a key
+    key = ".".join(loc) or "body"
+    message = "missing" if error.get("type") == "missing" else error.get("msg", "invalid")
+    return f"{key}: {message}"
+
+
+# ---------------------------------------------------------------------- routes
+
+
+def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler: Scheduler, hub: LiveHub,
+            version: str) -> None:
+    caller_of = _caller_dependency(sessions)
+    Authed = Depends(caller_of)
+
+    @app.get("/api/health", tags=["rig"])
+    def health() -> dict[str, Any]:
+        """No token needed (a load balancer, systemd): the service answers and what the rig is doing."""
+        with sessions() as session:
+            state = scheduler.rig_state(session)
+        return {"ok": True, "version": version, "rig": state["state"]}
+
+    @app.get("/api/rig", tags=["rig"])
+    def rig(caller: Caller = Authed) -> dict[str, Any]:
+        with sessions() as session:
+            state = scheduler.rig_state(session)
+            state["queued"] = len(session.scalars(select(Job.id).where(Job.state == "queued")).all())
+        return state
+
+    @app.post("/api/rig/clear", tags=["rig"])
+    def clear(request: Request, caller: Caller = Authed) -> dict[str, Any]:
+        _need(caller, "operator", "clearing a fault")
+        was = scheduler.clear_fault()
+        request.state.audit_detail = f"cleared: {was}" if was else "no fault latched"
+        return {"cleared": was}
+
+    @app.post("/api/rig/estop", tags=["rig"])
+    def estop(request: Request, caller: Caller = Authed) -> dict[str, Any]:
+        """Whatever runs, at once; answered after the safe command is on the bus. Latches a fault."""
+        started = time.perf_counter()
+        reason = f"e-stop by {caller.name}"
+        answer = scheduler.estop_all(reason)
+        scheduler.latch_fault(reason)
+        answer["answered_after_s"] = time.perf_counter() - started
+        request.state.audit_detail = json.dumps(answer)
+        return answer
+
+    @app.post("/api/rig/lease", tags=["leases"])
+    def take_lease(request: Request, body: LeaseRequest, caller: Caller = Authed) -> JSONResponse:
+        _need(caller, "operator", "a lease")
+        ok, lease = scheduler.take_lease(caller.name, body.ttl_s)
+        request.state.audit_detail = json.dumps(lease)
+        if not ok:
+            return JSONResponse({"detail": f"the rig is leased by {lease['holder']} until {lease['expires_at']}",
+                                 "lease": lease}, status_code=409)
+        return JSONResponse(lease, status_code=201)
+
+    @app.post("/api/rig/lease/renew", tags=["leases"])
+    def renew_lease(body: LeaseRequest, caller: Caller = Authed) -> dict[str, Any]:
+        _need(caller, "operator", "a lease")
+        ok, lease = scheduler.renew_lease(caller.name, body.ttl_s)
+        if not ok:
+            raise HTTPException(409, "this token holds no lease (it expired, or another holds the rig)")
+        return lease or {}
+
+    @app.delete("/api/rig/lease", tags=["leases"])
+    def end_lease(caller: Caller = Authed) -> dict[str, Any]:
+        _need(caller, "operator", "a lease")
+        if not scheduler.end_lease(None if caller.role == "admin" else caller.name):
+            raise HTTPException(409, "this token holds no lease")
+        return {"released": True}
+
+    @app.post("/api/jobs", status_code=201, tags=["jobs"])
+    async def submit(request: Request, body: JobRequest, caller: Caller = Authed) -> dict[str, Any]:
+        """Validated completely (as the command would) before anything is queued."""
+        _need(caller, "operator" if moves_rig(body) else "submitter", f"a {body.kind} job like this")
+        prepared = await run_in_threadpool(prepare, body, settings.config_path, settings.workdir)
+        stored = dict(prepared.request)
+        if prepared.plan_text is not None:
+            stored.update(_plan_text=prepared.plan_text, _cases=prepared.cases, _overrides=prepared.overrides)
+
+        def insert() -> dict[str, Any]:
+            with sessions() as session:
+                job = Job(kind=prepared.kind, state="queued", priority=body.priority, moves_rig=prepared.moves_rig,
+                          owner=caller.name, request=stored, config_name=prepared.config_name,
+                          config_yaml=prepared.config_yaml, version=version, queue_timeout_s=body.queue_timeout_s,
+                          max_duration_s=prepared.max_duration_s)
+                session.add(job)
+                session.commit()
+                return _job_json(session, job, full=False)
+
+        answer = await run_in_threadpool(insert)
+        request.state.audit_detail = f"job {answer['id']} ({answer['kind']}) queued"
+        scheduler.wake()
+        return answer
+
+    @app.get("/api/jobs", tags=["jobs"])
+    def jobs(caller: Caller = Authed, kind: str | None = None, state: str | None = None,
+             since: dt.datetime | None = None, until: dt.datetime | None = None, config: str | None = None,
+             limit: int = Query(50, ge=1, le=PAGE_MAX), cursor: int | None = Query(None, ge=1)) -> dict[str, Any]:
+        """Newest first; `next_cursor` pages on."""
+        query = select(Job).order_by(Job.id.desc()).limit(limit + 1)
+        if kind:
+            query = query.where(Job.kind == kind)
+        if state:
+            query = query.where(Job.state.in_(state.split(",")))
+        if since:
+            query = query.where(Job.submitted_at >= _naive(since))
+        if until:
+            query = query.where(Job.submitted_at < _naive(until))
+        if config:
+            query = query.where(Job.config_name == config)
+        if cursor:
+            query = query.where(Job.id < cursor)
+        with sessions() as session:
+            rows = session.scalars(query).all()
+            page = [_job_json(session, job, full=False, artifacts=False) for job in rows[:limit]]
+        return {"jobs": page, "next_cursor": rows[limit - 1].id if len(rows) > limit else None}
+
+    @app.get("/api/jobs/{job_id}", tags=["jobs"])
+    def job(job_id: int, caller: Caller = Authed) -> dict[str, Any]:
+        with sessions() as session:
+            return _job_json(session, _job(session, job_id), full=True)
+
+    @app.get("/api/jobs/{job_id}/artifacts/{name:path}", tags=["jobs"])
+    def artifact(job_id: int, name: str, caller: Caller = Authed) -> FileResponse:
+        """One of the job's own files, by the name its record lists (nothing else under DATA, nothing outside)."""
+        with sessions() as session:
+            _job(session, job_id)
+            row = session.scalar(select(Artifact).where(Artifact.job_id == job_id, Artifact.name == name))
+        if row is None:
+            raise HTTPException(404, f"job {job_id} has no artifact {name!r}")
+        path = (settings.data_dir / row.path).resolve()
+        if not path.is_relative_to(settings.data_dir.resolve()) or not path.is_file():
+            raise HTTPException(404, f"job {job_id} has no artifact {name!r}")
+        return FileResponse(path, filename=Path(row.name).name)
+
+    @app.post("/api/jobs/{job_id}/cancel", tags=["jobs"])
+    def cancel(job_id: int, request: Request, caller: Caller = Authed) -> dict[str, Any]:
+        """Queued: removed. Running: the e-stop path, answered after the safe command is on the bus."""
+        with sessions() as session:
+            row = _job(session, job_id)
+            if row.owner != caller.name:
+                _need(caller, "operator", "cancelling another's job")
+            if row.state == "queued":
+                row.state, row.ended_at, row.reason = "cancelled", utcnow(), f"cancelled by {caller.name} (queued)"
+                session.commit()
+                request.state.audit_detail = f"job {job_id} removed from the queue"
+                return {"id": job_id, "state": "cancelled", "safe": True}
+            if row.state in FINAL:
+                raise HTTPException(409, f"job {job_id} has ended already ({row.state})")
+        child = scheduler.child_of(job_id)
+        started = time.perf_counter()
+        safe = scheduler.estop_job(child, f"cancelled by {caller.name}") if child else True
+        answer = {"id": job_id, "state": "cancelling", "safe": safe, "answered_after_s": time.perf_counter() - started}
+        request.state.audit_detail = json.dumps(answer)
+        return answer
+
+    @app.post("/api/jobs/{job_id}/confirm", tags=["jobs"])
+    def confirm(job_id: int, request: Request, body: ConfirmRequest | None = None,
+                caller: Caller = Authed) -> dict[str, Any]:
+        _need(caller, "operator", "confirming a motion")
+        answer = (body or ConfirmRequest()).answer
+        with sessions() as session:
+            row = _job(session, job_id)
+            question = row.question
+        if row.state != "awaiting_confirmation" or not scheduler.answer(job_id, answer == "yes"):
+            raise HTTPException(409, f"job {job_id} is not awaiting a confirmation ({row.state})")
+        request.state.audit_detail = f"{answer}: {question}"
+        return {"id": job_id, "answer": answer, "question": question}
+
+    @app.get("/api/jobs/{job_id}/live", tags=["jobs"])
+    async def live(job_id: int, request: Request, caller: Caller = Authed) -> StreamingResponse:
+        """Server-sent events: `state`, `event`, `cycles` (<= 50 Hz samples); a late joiner first gets the
+        current state and the last second of cycles. Ends after the job's final state."""
+        row = await run_in_threadpool(_job_row, sessions, job_id)
+        queue, first = hub.subscribe(job_id, asyncio.get_running_loop())
+        if not first or row.state in FINAL:
+            first = [{"type": "state", "state": row.state, "job": job_id, "final": row.state in FINAL,
+                      "question": row.question}] + [m for m in first if m["type"] == "cycles"]
+
+        async def stream():
+            try:
+                for message in first:
+                    yield _sse(message)
+                if row.state in FINAL:
+                    return
+                while True:
+                    try:
+                        message = await asyncio.wait_for(queue.get(), KEEPALIVE_S)
+                    except TimeoutError:
+                        yield ": keep-alive\n\n"
+                        continue
+                    yield _sse(message)
+                    if message["type"] == "state" and message.get("final"):
+                        return
+            finally:
+                hub.unsubscribe(job_id, queue)
+
+        return StreamingResponse(stream(), media_type="text/event-stream",
+                                 headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+
+    @app.get("/api/figures", tags=["history"])
+    def figures(key: str, caller: Caller = Authed, kind: str | None = None, case: str | None = None,
+                limit: int = Query(100, ge=1, le=10_000)) -> dict[str, Any]:
+        """One figure across jobs, oldest first (the newest `limit` of them)."""
+        query = select(Figure).where(Figure.key == key).order_by(Figure.at.desc(), Figure.id.desc()).limit(limit)
+        if kind:
+            query = query.where(Figure.kind == kind)
+        if case is not None:
+            query = query.where(Figure.case == case)
+        with sessions() as session:
+            rows = list(reversed(session.scalars(query).all()))
+        return {"key": key, "points": [{"job": r.job_id, "kind": r.kind, "case": r.case, "value": r.value,
+                                        "at": _iso(r.at)} for r in rows]}
+
+    @app.get("/api/tokens", tags=["admin"])
+    def tokens(caller: Caller = Authed) -> dict[str, Any]:
+        _need(caller, "admin", "managing tokens")
+        with sessions() as session:
+            return {"tokens": [_token_json(t) for t in auth.list_tokens(session)]}
+
+    @app.post("/api/tokens", status_code=201, tags=["admin"])
+    def add_token(request: Request, body: TokenRequest, caller: Caller = Authed) -> dict[str, Any]:
+        _need(caller, "admin", "managing tokens")
+        with sessions() as session:
+            try:
+                token = auth.add_token(session, body.name, body.role)
+            except auth.TokenError as exc:
+                raise HTTPException(409, str(exc)) from None
+        request.state.audit_detail = f"token {body.name} ({body.role}) added"
+        return {"name": body.name, "role": body.role, "token": token}
+
+    @app.delete("/api/tokens/{name}", tags=["admin"])
+    def revoke_token(name: str, request: Request, caller: Caller = Authed) -> dict[str, Any]:
+        _need(caller, "admin", "managing tokens")
+        with sessions() as session:
+            try:
+                auth.revoke_token(session, name)
+            except auth.TokenError as exc:
+                raise HTTPException(404, str(exc)) from None
+        request.state.audit_detail = f"token {name} revoked"
+        return {"revoked": name}
+
+    @app.get("/api/audit", tags=["admin"])
+    def audit(caller: Caller = Authed, limit: int = Query(100, ge=1, le=PAGE_MAX),
+              cursor: int | None = Query(None, ge=1)) -> dict[str, Any]:
+        _need(caller, "admin", "the audit")
+        query = select(Audit).order_by(Audit.id.desc()).limit(limit + 1)
+        if cursor:
+            query = query.where(Audit.id < cursor)
+        with sessions() as session:
+            rows = session.scalars(query).all()
+        return {"audit": [{"id": r.id, "at": _iso(r.at), "who": r.who, "role": r.role, "method": r.method,
+                           "path": r.path, "status": r.status, "detail": r.detail} for r in rows[:limit]],
+                "next_cursor": rows[limit - 1].id if len(rows) > limit else None}
+
+
+def _job_row(sessions: sessionmaker, job_id: int) -> Job:
+    with sessions() as session:
+        return _job(session, job_id)
+
+
+def _job(session, job_id: int) -> Job:
+    row = session.get(Job, job_id)
+    if row is None:
+        raise HTTPException(404, f"no job {job_id}")
+    return row
+
+
+def _job_json(session, job: Job, full: bool, artifacts: bool = True) -> dict[str, Any]:
+    request = {k: v for k, v in (job.request or {}).items() if not k.startswith("_")}
+    answer: dict[str, Any] = {
+        "id": job.id, "kind": job.kind, "state": job.state, "priority": job.priority, "moves_rig": job.moves_rig,
+        "owner": job.owner, "submitted_at": _iso(job.submitted_at), "started_at": _iso(job.started_at),
+        "ended_at": _iso(job.ended_at), "request": request, "overrides": request.get("set", []),
+        "config": job.config_name, "version": job.version, "summary": job.summary, "verdicts": job.verdicts,
+        "trip": job.trip, "reason": job.reason, "question": job.question, "exit_code": job.exit_code,
+        "queue_timeout_s": job.queue_timeout_s, "max_duration_s": job.max_duration_s,
+    }
+    if full:
+        answer["config_yaml"] = job.config_yaml
+        if job.request and job.request.get("_plan_text"):
+            answer["plan_yaml"] = job.request["_plan_text"]
+    if job.state == "queued":
+        ahead = session.scalars(select(Job.id).where(
+            Job.state == "queued", (Job.priority > job.priority)
+            | ((Job.priority == job.priority) & (Job.id < job.id)))).all()
+        answer["queue_position"] = len(ahead) + 1
+    if artifacts:
+        rows = session.scalars(select(Artifact).where(Artifact.job_id == job.id).order_by(Artifact.name)).all()
+        answer["artifacts"] = [{"name": a.name, "size": a.size, "sha256": a.sha256,
+                                "url": f"/api/jobs/{job.id}/artifacts/{a.name}"} for a in rows]
+    return answer
+
+
+def _token_json(token: Token) -> dict[str, Any]:
+    return {"name": token.name, "role": token.role, "created_at": _iso(token.created_at),
+            "revoked_at": _iso(token.revoked_at)}
+
+
+def _sse(message: dict[str, Any]) -> str:
+    return f"event: {message['type']}\ndata: {json.dumps(message, default=str)}\n\n"
+
+
+def _iso(value: dt.datetime | None) -> str | None:
+    return None if value is None else value.replace(tzinfo=dt.UTC).isoformat()
+
+
+def _naive(value: dt.datetime) -> dt.datetime:
+    return value.astimezone(dt.UTC).replace(tzinfo=None) if value.tzinfo else value
+
+
+__all__ = ["create_app", "ACTIVE"]

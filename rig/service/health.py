@@ -1,0 +1,58 @@
+"""The health check before the first job, between jobs and on a schedule: `rig bus scan` (every device
+present with its configured identity) and `rig commission CONFIG sensors` (sensors plausible with the
+valve disabled), each as its own process: the service never opens the bus itself.
+
+A device missing or a bus that does not open: the rig is offline (it may come back). A device that
+answers with the wrong identity, or implausible sensors: a fault, latched until an operator clears it.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+SCAN_TIMEOUT_S = 60.0
+SENSORS_TIMEOUT_S = 120.0
+
+
+def check(config_path: Path, sensors: bool = True) -> tuple[bool, str, bool]:
+    """(devices seen and sane, one line, whether it is a fault to latch)."""
+    scan = _rig(["bus", "scan", str(config_path), "--json"], SCAN_TIMEOUT_S)
+    if scan is None:
+        return False, "bus scan did not finish", False
+    if scan.returncode == 2 or not scan.stdout.strip().startswith("{"):
+        return False, f"bus: {_line(scan.stderr) or 'cannot be opened'}", False
+    nodes = json.loads(scan.stdout)["nodes"]
+    missing = [n["role"] for n in nodes if n.get("problem") and n.get("state") is None and n.get("identity") is None]
+    wrong = [f"{n['role']}: {n['problem']}" for n in nodes if n.get("problem") and n["role"] not in missing]
+    if missing:
+        return False, f"not answering: {', '.join(missing)}", False
+    if wrong:
+        return False, "; ".join(wrong), True
+    if not sensors:
+        return True, "devices as configured", False
+    with tempfile.TemporaryDirectory(prefix="rig-health-") as tmp:
+        judged = _rig(["commission", str(config_path), "sensors", "--yes", "--quiet",
+                       "--calibration", str(Path(tmp) / "calibration.yaml"),
+                       "--set", f"logging.directory={tmp}"], SENSORS_TIMEOUT_S)
+    if judged is None:
+        return False, "sensor check did not finish", True
+    if judged.returncode != 0:
+        return False, _line(judged.stderr) or f"sensor check failed ({judged.returncode})", True
+    return True, "devices as configured, sensors plausible (valve disabled)", False
+
+
+def _rig(args: list[str], timeout_s: float) -> subprocess.CompletedProcess | None:
+    try:
+        return subprocess.run([sys.executable, "-m", "rig.cli", *args], capture_output=True, text=True,
+                              timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return None
+
+
+def _line(text: str) -> str:
+    lines = [line for line in text.splitlines() if line.strip()]
+    return lines[-1][:500] if lines else ""

@@ -1,0 +1,99 @@
+"""A real `rig serve` process on 127.0.0.1 with a free port and a temporary DATA directory (tests, bench)."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[2]
+ROLES = ("viewer", "submitter", "operator", "admin")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rig(*args: str, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120, **kwargs)
+
+
+def add_token(data: Path, name: str, role: str) -> str:
+    done = rig("serve", "token", "add", name, "--role", role, "--data", str(data))
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+@dataclass
+class Service:
+    url: str
+    data: Path
+    config: Path
+    process: subprocess.Popen
+    tokens: dict[str, str] = field(default_factory=dict)
+    args: tuple[str, ...] = ()
+    popen: object = None
+
+    def client(self, role: str | None = "admin", timeout: float = 30.0) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {self.tokens[role]}"} if role else {}
+        return httpx.Client(base_url=self.url, headers=headers, timeout=timeout)
+
+    def stop(self, timeout_s: float = 30.0) -> str:
+        from rig.process import stop_process
+
+        _, err = stop_process(self.process, timeout_s)
+        return err or ""
+
+    def restart(self) -> None:
+        self.process = _start(self.config, self.data, self.url.rsplit(":", 1)[1], self.args, self.popen)
+
+
+def _start(config: Path, data: Path, port: str, args: Sequence[str], popen=None) -> subprocess.Popen:
+    argv = [sys.executable, "-m", "rig.cli", "serve", str(config), "--data", str(data), "--port", port, *args]
+    launch = popen or subprocess.Popen
+    return launch(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def wait_ready(service: Service, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if service.process.poll() is not None:
+            out, err = service.process.communicate()
+            raise RuntimeError(f"rig serve ended ({service.process.returncode}): {err}")
+        try:
+            if httpx.get(f"{service.url}/api/health", timeout=2).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.1)
+    raise TimeoutError("rig serve did not answer /api/health")
+
+
+def start_service(data: Path, config: Path, args: Sequence[str] = ("--no-rig",), popen=None,
+                  roles: Sequence[str] = ROLES) -> Service:
+    """Tokens for each role (named after it), then the service, once it answers."""
+    tokens = {role: add_token(data, role, role) for role in roles}
+    port = str(free_port())
+    service = Service(f"http://127.0.0.1:{port}", data, config, _start(config, data, port, args, popen), tokens,
+                      tuple(args), popen)
+    wait_ready(service)
+    return service
+
+
+def wait_job(client: httpx.Client, job_id: int, states: Sequence[str], timeout_s: float = 120.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        job = client.get(f"/api/jobs/{job_id}").json()
+        if job["state"] in states:
+            return job
+        time.sleep(0.1)
+    raise TimeoutError(f"job {job_id} still {job['state']} after {timeout_s} s")

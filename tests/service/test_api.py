@@ -1,0 +1,139 @@
+"""The HTTP API against a real `rig serve` process (uvicorn on loopback, its own DATA directory)."""
+
+from __future__ import annotations
+
+import hashlib
+
+import httpx
+import pytest
+
+from tests.service.server import ROOT, Service, rig, start_service, wait_job
+
+pytestmark = pytest.mark.system
+
+SHORT = ["trajectory.duration_s=0.5"]
+
+
+def test_health_answers_without_a_token_and_the_rest_needs_one(service: Service) -> None:
+    with service.client(None) as anonymous:
+        health = anonymous.get("/api/health")
+        assert health.status_code == 200 and health.json()["ok"] is True
+        assert health.json()["rig"] == "offline"          # --no-rig: the bus is never opened
+        for path in ("/api/rig", "/api/jobs", "/api/audit"):
+            answer = anonymous.get(path)
+            assert answer.status_code == 401, path
+            assert answer.headers["www-authenticate"] == "Bearer"
+    with service.client("viewer") as viewer:
+        assert viewer.get("/api/rig").json()["state"] == "offline"
+    assert service.client(None).get("/openapi.json").json()["paths"]["/api/jobs/{job_id}/live"]
+    assert "swagger" in service.client(None).get("/docs").text.lower()
+
+
+def test_auth_matrix_and_its_audit_rows(service: Service) -> None:
+    simulate = {"kind": "simulate", "set": SHORT}
+    run = {"kind": "run", "duration_s": 1}
+    with service.client(None) as anonymous:
+        assert anonymous.post("/api/jobs", json=simulate).status_code == 401
+    with httpx.Client(base_url=service.url, headers={"Authorization": "Bearer rig_not-a-token"}) as stranger:
+        assert stranger.post("/api/jobs", json=simulate).status_code == 401
+    assert service.client("viewer").post("/api/jobs", json=simulate).status_code == 403
+    submitter = service.client("submitter")
+    refused = submitter.post("/api/jobs", json=run)
+    assert refused.status_code == 403 and "operator" in refused.json()["detail"]
+    assert submitter.post("/api/jobs", json={"kind": "test", "plan": "plans/paper.yaml", "target": "rig"}).status_code == 403
+    assert submitter.post("/api/jobs", json=simulate).status_code == 201
+    accepted = service.client("operator").post("/api/jobs", json=run)
+    assert accepted.status_code == 201 and accepted.json()["state"] == "queued"   # offline: it waits
+    assert service.client("operator").get("/api/audit").status_code == 403
+    # a revoked token is refused from then on
+    extra = rig("serve", "token", "add", "temp", "--role", "operator", "--data", str(service.data)).stdout.strip()
+    assert rig("serve", "token", "revoke", "temp", "--data", str(service.data)).returncode == 0
+    with httpx.Client(base_url=service.url, headers={"Authorization": f"Bearer {extra}"}) as revoked:
+        assert revoked.get("/api/rig").status_code == 401
+        assert revoked.post("/api/jobs", json=run).status_code == 401
+    audit = service.client("admin").get("/api/audit", params={"limit": 100}).json()["audit"]
+    rows = [(row["who"], row["status"]) for row in audit if row["path"] == "/api/jobs"]
+    for expected in [("-", 401), ("viewer", 403), ("submitter", 403), ("submitter", 201), ("operator", 201)]:
+        assert expected in rows, (expected, rows)
+    assert rows.count(("-", 401)) >= 3          # no token, an unknown one, a revoked one
+    assert not any(token in str(audit) for token in service.tokens.values())
+
+
+def test_bad_requests_are_answered_and_nothing_is_queued(service: Service) -> None:
+    client = service.client("operator")
+    headers = {"content-type": "application/json"}
+    malformed = client.post("/api/jobs", content=b'{"kind": "run",', headers=headers)
+    assert malformed.status_code == 422 and "JSON" in malformed.json()["detail"]
+    unknown = client.post("/api/jobs", json={"kind": "dance"})
+    assert unknown.status_code == 422 and unknown.json()["detail"].startswith("kind:")
+    missing = client.post("/api/jobs", json={"kind": "commission"})
+    assert missing.status_code == 422 and missing.json()["detail"] == "step: missing"
+    bad_key = client.post("/api/jobs", json={"kind": "run", "set": ["controller.nmae=eq19"]})
+    assert bad_key.status_code == 422 and "controller.nmae" in bad_key.json()["detail"]
+    bad_value = client.post("/api/jobs", json={"kind": "run", "duration_s": -1})
+    assert bad_value.status_code == 422 and "duration_s" in bad_value.json()["detail"]
+    bus = client.post("/api/jobs", json={"kind": "run", "set": ["can.channel=elsewhere"]})
+    assert bus.status_code == 422 and "can.channel" in bus.json()["detail"]
+    step = client.post("/api/jobs", json={"kind": "commission", "step": "dance"})
+    assert step.status_code == 422 and "step" in step.json()["detail"]
+    plan = client.post("/api/jobs", json={"kind": "test", "plan": "../../etc/passwd"})
+    assert plan.status_code == 422 and "outside" in plan.json()["detail"]
+    big = client.post("/api/jobs", content=b"{" + b" " * (1 << 20) + b"}", headers=headers)
+    assert big.status_code == 413
+    assert client.get("/api/jobs").json()["jobs"] == []
+    assert client.get("/api/jobs/999").status_code == 404
+    assert client.post("/api/jobs/999/cancel").status_code == 404
+
+
+def test_a_simulation_job_keeps_its_figures_and_artifacts(service: Service) -> None:
+    client = service.client("submitter")
+    job = client.post("/api/jobs", json={"kind": "simulate", "set": SHORT}).json()
+    done = wait_job(client, job["id"], ("succeeded", "failed", "error"))
+    assert done["state"] == "succeeded", done
+    assert done["exit_code"] == 0 and done["summary"]["max_abs_error_m"] > 0
+    assert "trajectory:" in done["config_yaml"] and done["overrides"] == SHORT and done["version"]
+    names = {a["name"]: a for a in done["artifacts"]}
+    assert "simulate.mcap" in names and "config.yaml" in names
+    log = client.get(names["simulate.mcap"]["url"])
+    assert log.status_code == 200 and hashlib.sha256(log.content).hexdigest() == names["simulate.mcap"]["sha256"]
+    for name in ("../rig.db", "..%2Frig.db", "%2e%2e/rig.db", "/etc/passwd", "spec.json", "nothing"):
+        assert client.get(f"/api/jobs/{job['id']}/artifacts/{name}").status_code == 404, name
+    trend = client.get("/api/figures", params={"key": "max_abs_error_m", "kind": "simulate"}).json()
+    assert [p["job"] for p in trend["points"]] == [job["id"]]
+    assert trend["points"][0]["value"] == done["summary"]["max_abs_error_m"]
+
+
+def test_queue_order_is_priority_then_submission_and_history_pages(service: Service) -> None:
+    client = service.client("operator")
+    ids = [client.post("/api/jobs", json={"kind": "run", "duration_s": 1, "priority": p}).json()["id"]
+           for p in (0, 5, 0, 5, -1)]
+    positions = {i: client.get(f"/api/jobs/{i}").json()["queue_position"] for i in ids}
+    assert sorted(ids, key=positions.get) == [ids[1], ids[3], ids[0], ids[2], ids[4]]
+    first = client.get("/api/jobs", params={"limit": 2}).json()
+    assert [j["id"] for j in first["jobs"]] == [ids[4], ids[3]]
+    second = client.get("/api/jobs", params={"limit": 2, "cursor": first["next_cursor"]}).json()
+    assert [j["id"] for j in second["jobs"]] == [ids[2], ids[1]]
+    assert client.get("/api/jobs", params={"kind": "simulate"}).json()["jobs"] == []
+    cancelled = client.post(f"/api/jobs/{ids[0]}/cancel").json()
+    assert cancelled["state"] == "cancelled"
+    assert client.get(f"/api/jobs/{ids[2]}").json()["queue_position"] == 3
+
+
+def test_a_second_service_on_the_same_database_is_refused(service: Service, tmp_path) -> None:
+    done = rig("serve", str(ROOT / "configs" / "paper.yaml"), "--data", str(service.data), "--port", "1", "--no-rig")
+    assert done.returncode == 2
+    assert "already served" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+def test_tokens_and_queue_survive_a_restart(tmp_path) -> None:
+    service = start_service(tmp_path / "data", ROOT / "configs" / "paper.yaml")
+    try:
+        job = service.client("operator").post("/api/jobs", json={"kind": "run", "duration_s": 1}).json()
+        service.stop()
+        service.restart()
+        from tests.service.server import wait_ready
+
+        wait_ready(service)
+        assert service.client("operator").get(f"/api/jobs/{job['id']}").json()["state"] == "queued"
+    finally:
+        service.stop()
