@@ -16,6 +16,7 @@ from typing import Any
 import yaml
 
 from rig.config import ConfigError, _deep_merge
+from rig.run_log import software_version
 
 HEADER = "# Written by `rig commission`: an overlay over the rig config (same key names), load with --calibration.\n"
 
@@ -45,7 +46,8 @@ def merge_step(path: Path, step: str, overlay: dict[str, Any], measurements: dic
     current = read(path)
     merged = _deep_merge(current, _plain(overlay))
     commissioning = dict(merged.get("commissioning", {}))
-    commissioning[step] = _plain(measurements)
+    # Which rig measured it: a later version may measure differently (the overlay keys say nothing).
+    commissioning[step] = {**_plain(measurements), "rig_version": software_version()}
     merged["commissioning"] = commissioning
     # A measured profile replaces an older one whole (a merge would keep stale points).
     friction = overlay.get("plant", {}).get("friction", {})

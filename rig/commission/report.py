@@ -7,6 +7,8 @@ from pathlib import Path
 
 import yaml
 
+from rig.run_log import software_version
+
 
 def write_report(directory: Path, outcome, config_path) -> Path:
     import matplotlib
@@ -15,7 +17,8 @@ def write_report(directory: Path, outcome, config_path) -> Path:
     import matplotlib.pyplot as plt
 
     directory.mkdir(parents=True, exist_ok=True)
-    parts = [f"<h1>Commissioning report: {html.escape(str(config_path))}</h1>"]
+    parts = [f"<h1>Commissioning report: {html.escape(str(config_path))}</h1>",
+             f"<p>rig {html.escape(software_version())}</p>"]
     if outcome.error:
         parts.append(f"<p style='color:#b00'><b>Stopped:</b> {html.escape(outcome.error)}</p>")
     for result in outcome.results:

@@ -14,6 +14,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 
+from rig.run_log import software_version
 from rig.testplan.engine import count
 from rig.testplan.verdict import CaseResult, Verdict
 
@@ -29,6 +30,7 @@ def junit_xml(plan_name: str, target: str, results: Sequence[CaseResult], wall_s
                           timestamp=dt.datetime.now().isoformat(timespec="seconds"), hostname=socket.gethostname())
     props = ET.SubElement(suite, "properties")
     ET.SubElement(props, "property", name="target", value=target)
+    ET.SubElement(props, "property", name="rig_version", value=software_version())
     for result in results:
         suite.append(_testcase(plan_name, result))
     ET.indent(suites)

@@ -12,6 +12,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from rig.run_log import software_version
 from rig.testplan.engine import count, table_rows
 from rig.testplan.verdict import CaseResult, Verdict
 
@@ -74,7 +75,7 @@ def write_report(directory: str | Path, plan_name: str, target: str, results: Se
              f"<h1>rig test {html.escape(plan_name)} <small>--target {html.escape(target)}</small></h1>",
              f"<p>{dt.datetime.now().isoformat(timespec='seconds')}: {counts['tests']} cases, {counts['passed']} passed, "
              f"{counts['failed']} failed, {counts['errors']} errors, {counts['skipped']} skipped, "
-             f"{wall_s:.1f} s.</p>",
+             f"{wall_s:.1f} s; rig {html.escape(software_version())}.</p>",
              _table(results)]
     for result in results:
         parts.append(_section(directory, result))
