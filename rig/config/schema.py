@@ -248,6 +248,9 @@ def _owners(key: str) -> list[str]:
 
 
 # controller.*: the shared keys and one section per law of controllers.registry.LAWS (a new law adds its own).
+_CLASHES = sorted(set(_LAW_SECTIONS) & set(ControllerCommon.model_fields))
+if _CLASHES:
+    raise RuntimeError(f"controllers.registry.LAWS: law key {', '.join(_CLASHES)} is already a controller.* key")
 if TYPE_CHECKING:
     Controller = ControllerCommon
 else:
