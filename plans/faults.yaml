@@ -23,7 +23,9 @@ scenarios:
   - name: heartbeat_silence
     description: the devices stop heartbeating at 0.5 s (their PDOs go on)
     faults: {heartbeat_silence_after_s: 0.5}
-    duration_s: 10.0     # the watchdogs are wall time (3 s in lockstep): room to notice before the end
+    # In lockstep the watchdogs count loop periods: the trip comes one heartbeat timeout of model time after
+    # the last heartbeat, on a fast machine as on a slow one. Room for .ci/run's 1 s heartbeats in UML.
+    duration_s: 4.0
     criteria:
       trip: heartbeat
 

@@ -6,7 +6,8 @@ heartbeat, EMCY, object dictionary from drivers/*.eds with canopen's SDO
 server): the encoder, the pressure transmitters and one valve amplifier per
 valve of the layout. The rest lives in its own module:
 
-- node_time: when the model runs (from the first enable) and how far (real time, lockstep);
+- node_time: when the model runs (from the first enable) and how far (real time, lockstep), and
+  the time the devices' timers count (wall time; in lockstep one period per SYNC);
 - node_nmt, node_heartbeat, node_emcy, node_sdo: the CiA 301 parts of a device;
 - faults: what goes wrong and when (drop, latency, stuck sensors, silent heartbeats).
 
@@ -49,7 +50,7 @@ from plant_emulator.node_devices import (
 from plant_emulator.node_emcy import EMCY_ERROR_RESET, EMCY_HEARTBEAT_ERROR, EMCY_SYNC_LENGTH
 
 __all__ = ["EMCY_ERROR_RESET", "EMCY_HEARTBEAT_ERROR", "EmulatorNode", "NodeParams", "NodeStats"]
-from plant_emulator.node_time import ModelTime
+from plant_emulator.node_time import ModelTime, TimerClock
 from plant_emulator.plant import Plant
 from plant_emulator.sensors import SensorModel, SensorReadings
 
@@ -57,6 +58,9 @@ Clock = Callable[[], float]
 
 OPERATIONAL = NmtState.OPERATIONAL
 STALE_SYNC_PERIODS = 2.0             # real time: a SYNC queued longer than this is not answered
+# Lockstep: the valves' watchdogs count SYNCs, so a rig that stops sending them mid-run (killed, stalled)
+# would never be noticed; this long of wall time without a frame from the rig, an enabled valve goes safe.
+LOCKSTEP_SILENCE_S = 30.0
 VALVE_ROLES = ("valve_a", "valve_b")
 ROLES = ("encoder", "pressures", *VALVE_ROLES)
 
@@ -74,6 +78,7 @@ class NodeParams:
     rpdo_deadline_s: float = 0.0          # the valves' RPDO deadline at power-on (0x1400:05; 0 off, the rig sets it)
     idle_step_s: float = 1.0e-3           # real time: longest gap between model advances
     stale_sync_periods: float = STALE_SYNC_PERIODS   # real time: a SYNC queued longer is not answered (0: all are)
+    lockstep_silence_s: float = LOCKSTEP_SILENCE_S    # lockstep: wall time without a rig frame before enabled valves go safe
     start_operational: bool = False       # False: CANopen boot (pre-operational until NMT start)
     faults: FaultParams = field(default_factory=FaultParams)
     eds: Mapping[str, str] = field(default_factory=dict)          # role -> EDS file (default: drivers/)
@@ -83,7 +88,7 @@ class NodeParams:
     device_types: Mapping[str, int] = field(default_factory=dict)  # role -> 0x1000 reported instead
 
     def __post_init__(self) -> None:
-        for name in ("period_s", "heartbeat_period_s", "rig_heartbeat_timeout_s", "idle_step_s"):
+        for name in ("period_s", "heartbeat_period_s", "rig_heartbeat_timeout_s", "idle_step_s", "lockstep_silence_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"NodeParams.{name} must be finite and > 0, got {value!r}")
@@ -108,6 +113,7 @@ class NodeStats:
     setpoints_ignored: int = 0  # valve not operational
     heartbeat_trips: int = 0    # valve safe by the rig-heartbeat watchdog (per valve)
     deadline_trips: int = 0     # valve safe by the RPDO deadline (per valve)
+    silence_trips: int = 0      # lockstep: valve safe after lockstep_silence_s of wall time without a rig frame (per valve)
 
 
 class EmulatorNode:
@@ -134,6 +140,7 @@ class EmulatorNode:
         self.stats = NodeStats()
         self.faults = FaultInjector(params.faults)
         self.time = ModelTime(plant, params.period_s, params.lockstep)
+        self.timers = TimerClock(params.period_s, params.lockstep)
         self.devices: dict[str, EmulatedDevice] = {role: self._make_device(role) for role in params.roles()}
         self._device_tuple = tuple(self.devices.values())
         self.valves: list[ValveDevice] = [d for d in self.devices.values() if isinstance(d, ValveDevice)]
@@ -204,7 +211,7 @@ class EmulatorNode:
         if self.params.start_operational:
             self.time.start(now)
         for device in self.devices.values():
-            device.boot(now)
+            device.boot(self.timers.producer_s(now))
 
     @property
     def model_running(self) -> bool:
@@ -241,6 +248,7 @@ class EmulatorNode:
             self._count_refused(msg)
             return False
         self._now_s = self.clock() if now_s is None else now_s
+        self.timers.heard(self._now_s)
         handler(msg)
         return True
 
@@ -275,10 +283,14 @@ class EmulatorNode:
         self._watch_valves(now)
         self._send_heartbeats(now)
         self._release_delayed(now)
+        self._guard_silent_rig(now)
         wake = now + self.params.idle_step_s
         if self._delayed:
             wake = min(wake, self._delayed[0][0])
-        return min([wake] + [device.heartbeat.next_s for device in self.devices.values()])
+        if self.devices:
+            beat = min(device.heartbeat.next_s for device in self.devices.values())
+            wake = min(wake, self.timers.wall_until(beat, now))
+        return wake
 
     def run(self, should_stop: Callable[[], bool] = lambda: False, duration_s: float | None = None) -> None:
         """The node's main loop until should_stop() or duration_s of wall time; never busy-spins."""
@@ -318,6 +330,11 @@ class EmulatorNode:
         if data and not 1 <= counter <= SYNC_COUNTER_MAX:
             self.health.out_of_range += 1     # CiA 301: a SYNC counter runs 1..240
             return
+        timers = self.timers
+        timers.on_sync()
+        if timers.ticks_on_sync:              # lockstep: this SYNC moved the timers' time on
+            self._watch_valves(self._now_s)
+            self._send_heartbeats(self._now_s)
         devices = self._device_tuple
         for device in devices:
             if device.nmt.state is OPERATIONAL:
@@ -400,7 +417,7 @@ class EmulatorNode:
         now = self._now_s
         if not self.params.lockstep:
             self.advance_to(now)   # the old setpoint held until this one arrived
-        applied = valve.on_rpdo(msg.data, now if not self.params.lockstep else self.plant.t_s)
+        applied = valve.on_rpdo(msg.data, self.timers.watchdog_s(now))
         self._frames_ready = False
         if not applied:
             self.stats.setpoints_ignored += not valve.nmt.operational
@@ -421,7 +438,7 @@ class EmulatorNode:
         command, node = msg.data[0], msg.data[1]
         for device in self.devices.values():
             if device.nmt.addressed(node):
-                device.nmt_command(command, self._now_s)
+                device.nmt_command(command, self.timers.producer_s(self._now_s))
         self._frames_ready = False
 
     def _on_estop(self, msg: can.Message) -> None:
@@ -431,7 +448,7 @@ class EmulatorNode:
 
     def _on_rig_heartbeat(self, msg: can.Message) -> None:
         for valve in self.valves:
-            valve.consumer.heard(msg.data, self._now_s)
+            valve.consumer.heard(msg.data, self.timers.watchdog_s(self._now_s))
 
     # -- time-driven ----------------------------------------------------------------------------------
     def _timed_faults(self) -> None:
@@ -445,21 +462,32 @@ class EmulatorNode:
                 self.plant.set_valve_stuck(valve.index)
 
     def _watch_valves(self, now: float) -> None:
-        deadline_now = self.plant.t_s if self.params.lockstep else now   # lockstep: SYNCs are the clock
+        watch = self.timers.watchdog_s(now)   # lockstep: SYNCs are the clock
         for valve in self.valves:
-            if valve.check_consumer(now):
+            if valve.check_consumer(watch):
                 self.stats.heartbeat_trips += 1
                 self._frames_ready = False
-            if valve.check_deadline(deadline_now):
+            if valve.check_deadline(watch):
                 self.stats.deadline_trips += 1
+                self._frames_ready = False
+
+    def _guard_silent_rig(self, now: float) -> None:
+        """Lockstep: a rig silent for lockstep_silence_s of wall time loses its enabled valves."""
+        if self.timers.silent_s(now) <= self.params.lockstep_silence_s:
+            return
+        for valve in self.valves:
+            if valve.enabled:
+                valve.lose_rig()
+                self.stats.silence_trips += 1
                 self._frames_ready = False
 
     def _send_heartbeats(self, now: float) -> None:
         # Silence counts from the model's start (the rig arming), as the stuck faults do: counted from
         # power-on it would only ever fail the rig's bring-up, never a running loop's watchdog.
         silent = self.model_running and self.faults.heartbeats_silent(self.plant.t_s)
+        beat = self.timers.producer_s(now)
         for device in self.devices.values():
-            if device.heartbeat.due(now) and not silent:
+            if device.heartbeat.due(beat) and not silent:
                 self._send(device.heartbeat_frame())
 
     def _release_delayed(self, now: float) -> None:
@@ -497,7 +525,9 @@ class EmulatorNode:
                 f"{s.syncs_stale} too stale to answer), {s.frames_sent} frames sent, {s.frames_dropped} dropped, "
                 f"{s.foreign} foreign, {self.health.frames_bad - self.health.unknown_id} bad frames, "
                 f"{s.heartbeat_trips} heartbeat trips, {s.deadline_trips} deadline trips, "
-                f"model t={self.plant.t_s:.3f} s")
+                + (f"{s.silence_trips} valve(s) safe after {self.params.lockstep_silence_s:g} s of wall time "
+                   "without a frame from the rig, " if s.silence_trips else "")
+                + f"model t={self.plant.t_s:.3f} s")
 
 
 def _queued_s(msg: can.Message) -> float:

@@ -357,8 +357,12 @@ class ValveDevice(EmulatedDevice):
         """The rig's heartbeat (0x1016); True when it was lost just now."""
         if self.nmt.stopped or not self.consumer.expired(now_s):
             return False
+        self.lose_rig()
+        return True
+
+    def lose_rig(self) -> None:
+        """The rig is gone (its heartbeat lost): safe position, EMCY 0x8130, then 0x1029:01's NMT state."""
         self.go_safe("heartbeat")
         self.emcy.signal(EMCY_HEARTBEAT_ERROR)
         self.nmt.communication_error(int(self.dictionary.value(0x1029, 1)))
         self.on_state_change()
-        return True

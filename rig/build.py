@@ -224,8 +224,9 @@ def node_ids(nodes: cfg.Nodes) -> NodeIds:
         raise ConfigError(f"can.nodes: {exc}") from None
 
 
-def can_rig(config: cfg.RigConfig) -> CanRig:
-    """The rig's devices over the configured bus."""
+def can_rig(config: cfg.RigConfig, clock: Clock | None = None) -> CanRig:
+    """The rig's devices over the configured bus; clock: the loop's (its heartbeats count on it;
+    None: the wall clock, for uses without a loop)."""
     from drivers.protocol import CanProtocol
     from rig.can_devices import can_devices
     from rig.can_io import CanRig, CanRigSettings
@@ -239,7 +240,7 @@ def can_rig(config: cfg.RigConfig) -> CanRig:
         heartbeat_period_s=config.can.heartbeat_period_s,
         lockstep=config.loop.lockstep,
         sdo_timeout_s=config.devices.sdo_timeout_s,
-    ), can_devices(config, protocol))
+    ), can_devices(config, protocol), clock)
 
 
 def simulated_rig(config: cfg.RigConfig, duration_s: float | None = None) -> SimulatedRig:

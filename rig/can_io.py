@@ -10,13 +10,19 @@ SYNC, then collect the answers that echo its counter (or give up at the wait
 deadline), setpoint(s) out. While armed, a cycle that sent no setpoint (the
 loop waiting for fresh sensors) repeats the hold setpoint after its SYNC, so
 the valves' RPDO deadline never sees the loop's own pauses.
+
+The heartbeats (the rig's own and its watch of the devices') run on the loop's
+clock: wall time in real time, one period per cycle in lockstep, as the
+emulator's watchdogs do there, so no heartbeat verdict depends on how fast the
+machine computes. Lockstep waits for every answer; a peer silent for
+lockstep_wait_s of wall time ends the run (never a hang).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +44,7 @@ from drivers.protocol import CanProtocol, NmtState, frame_bits_worst_case
 from drivers.router import FrameRouter
 from logs.record import CanFrame
 from rig.can_devices import RigDevices
+from rig.clock import Clock
 from rig.rig_io import DeviceReport, RigIOError, Sample
 
 NAN = math.nan
@@ -53,14 +60,19 @@ class CanRigSettings:
     heartbeat_period_s: float = 0.1
     boot_timeout_s: float = 3.0            # devices must heartbeat within this after NMT start
     lockstep: bool = False
-    lockstep_wait_s: float = 1.0           # lockstep: how long a cycle waits for its answers
+    # Lockstep: how long (wall time) a cycle waits for its answers before the devices count as silent and
+    # the run ends. Only a guard against a dead or stalled peer: lockstep answers every SYNC, however late.
+    lockstep_wait_s: float = 10.0
     log_frames: bool = True
     sdo_timeout_s: float = 0.3
 
 
 class CanRig:
-    def __init__(self, protocol: CanProtocol, settings: CanRigSettings, devices: RigDevices) -> None:
+    def __init__(self, protocol: CanProtocol, settings: CanRigSettings, devices: RigDevices,
+                 clock: Clock | None = None) -> None:
+        """clock: the loop's (the heartbeats' time base); None: the wall clock (perf_counter)."""
         self.protocol = protocol
+        self._now: Callable[[], float] = clock.now if clock is not None else time.perf_counter
         self.settings = settings
         self.devices = devices
         self.encoder = devices.encoder
@@ -107,7 +119,7 @@ class CanRig:
         sink = self._send_frame
         self.device_roles = ("encoder", "pressures") + _VALVE_ROLES[: self.valve_count]
         self.heartbeats = HeartbeatMonitor(protocol, dict.fromkeys(self.device_roles, s.heartbeat_timeout_s),
-                                           clock=time.perf_counter)
+                                           clock=self._now)
         self.emcy = EmcyMonitor(protocol, self.device_roles)
         self.estop = EStopListener(protocol)
         self.router.attach(self.encoder, self.pressures, *self.valves, self.heartbeats, self.emcy, self.estop)
@@ -116,7 +128,7 @@ class CanRig:
         self._match_answers_by_arrival()
         self.nmt = NmtMaster(protocol, sink)
         self.heartbeat = HeartbeatProducer(protocol, sink, role="rig", period_s=s.heartbeat_period_s,
-                                           clock=time.perf_counter)
+                                           clock=self._now)
         self._bring_up()
         self.heartbeat.boot_up()
         self.heartbeat.state = NmtState.OPERATIONAL
@@ -220,9 +232,14 @@ class CanRig:
         def answered() -> bool:
             return encoder.fresh(counter) and pressures.fresh(counter) and all(v.fresh(counter) for v in due_valves)
 
-        deadline = time.perf_counter() + self.settings.lockstep_wait_s if self.settings.lockstep else wait_until_s
-        self.router.receive_until(self._bus_port(), deadline, answered, clock=time.perf_counter)
+        lockstep = self.settings.lockstep
+        # Lockstep: every answer, or a device saying why it may not answer (the cycle trips on that).
+        done = (lambda: answered() or self._trip_pending()) if lockstep else answered
+        deadline = time.perf_counter() + self.settings.lockstep_wait_s if lockstep else wait_until_s
+        self.router.receive_until(self._bus_port(), deadline, done, clock=time.perf_counter)
         received = encoder.fresh(counter) + pressures.fresh(counter) + sum(v.fresh(counter) for v in due_valves)
+        if lockstep and received < expected and not self._trip_pending():
+            raise RigIOError(self._silence(counter, due_valves))
         enc, press = encoder.read(), pressures.read()
         fresh_position = self._new_enough(enc, "encoder")
         fresh_pressure = self._new_enough(press, "pressures")
@@ -245,6 +262,18 @@ class CanRig:
             frames=self._take_frames(),
         )
         return sample
+
+    def _trip_pending(self) -> bool:
+        """An EMCY or an e-stop frame arrived: fault() trips this cycle, whatever did not answer."""
+        return bool(self.emcy.active) or self.estop.triggered
+
+    def _silence(self, counter: int, due_valves: list) -> str:
+        named = [("encoder", self.encoder), ("pressures", self.pressures),
+                 *((f"valve {'AB'[v.valve_index]}", v) for v in due_valves)]
+        missing = [name for name, device in named if not device.fresh(counter)]
+        return (f"peer silent: no answer from {', '.join(missing)} to SYNC {counter} within "
+                f"{self.settings.lockstep_wait_s:g} s of wall time (lockstep waits for every answer: the "
+                f"emulator stopped, stalled, or drops frames, which only a real-time run rides out)")
 
     def _new_enough(self, measurement, device: str) -> bool:
         """This cycle's answer, or last cycle's arriving late and not used yet (counted missing, not stale)."""

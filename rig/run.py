@@ -35,9 +35,9 @@ def run(
     and its log closed (see rig.process.stop_on_signals). extra_sinks: after the log and the live view
     (`build.sinks`); they are closed with them."""
     stop = StopRequest()
-    io = build.can_rig(config)
     rt = config.loop.realtime
     clock = SimulatedClock() if config.loop.lockstep else WallClock(spin_s=rt.spin_s)
+    io = build.can_rig(config, clock)
     _open_bus(io)
     path = None
     try:

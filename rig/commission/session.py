@@ -23,7 +23,7 @@ from logs.record import CycleRecord, Event, EventLevel
 from plant_emulator.plant import Plant
 from plant_emulator.sensors import SensorModel
 from rig import build
-from rig.clock import SimulatedClock, WallClock
+from rig.clock import Clock, SimulatedClock, WallClock
 from rig.config import ConfigError, RigConfig
 from rig.loop import StopRequest
 from rig.outcome import records_to_columns
@@ -94,7 +94,8 @@ class Session:
 
         return CanProtocol(build.node_ids(self.config.can.nodes)).encoder_resolution_m
 
-    def io(self) -> RigIO:
+    def io(self, clock: Clock | None = None) -> RigIO:
+        """The devices of one motion; clock: its loop's (a bus's heartbeats count on it)."""
         if self._io_factory is not None:
             return self._io_factory(self.config)
         if self._plant is not None:
@@ -102,7 +103,7 @@ class Session:
                                encoder_zero_counts=self.config.calibration.encoder_zero_counts,
                                encoder_resolution_m=self.resolution_m)
             return _ReversedValve(rig) if self._reversed else rig
-        return build.can_rig(self.config)
+        return build.can_rig(self.config, clock)
 
     # --------------------------------------------------------------- talking
 
@@ -126,11 +127,11 @@ class Session:
                    arm_valve: bool = True) -> MotionRun:
         """Run one motion through the loop with rig run's safety; soft_limits_m widens them (stroke search)."""
         config = self.config
-        io: _FaultResetOnStart | _ValveDisabled = _FaultResetOnStart(self.io())
-        if not arm_valve:
-            io = _ValveDisabled(io)
         lockstep = self.sim or self._io_factory is not None or config.loop.lockstep
         clock = SimulatedClock() if lockstep else WallClock(spin_s=config.loop.realtime.spin_s)
+        io: _FaultResetOnStart | _ValveDisabled = _FaultResetOnStart(self.io(clock))
+        if not arm_valve:
+            io = _ValveDisabled(io)
         path = None
         if config.logging.enabled:
             mode = f"commission-{step}"

@@ -35,9 +35,6 @@ from rig.testplan.verdict import CaseResult
 
 TARGETS = ("sim", "emulator", "bus")
 TRACE_POINTS = 1500
-# Above the lockstep wait for an answer (rig.can_io lockstep_wait_s, 1 s): on a loaded 2-CPU machine a lockstep
-# rig held up > 0.3 s, and one lost answer held it 1 s: each time the valve went safe (EMCY 0x8130).
-LOCKSTEP_HEARTBEAT_TIMEOUT_S = 3.0
 _TAIL_LINES = 12
 
 
@@ -62,14 +59,9 @@ def case_config(case: Case, target: str) -> RigConfig:
         overrides.insert(0, override("loop.lockstep", not case.realtime))
         if not case.realtime:
             # Lockstep gains nothing from SCHED_FIFO and pinning; cases in parallel must not share pinned CPUs.
-            # The model only moves on a SYNC, so a process held up on a busy CI machine is no hazard there:
-            # the heartbeat watchdogs (wall time) get LOCKSTEP_HEARTBEAT_TIMEOUT_S unless the plan says otherwise.
-            overrides[1:1] = [override("loop.realtime.enabled", False),
-                              override("safety.widen", ["heartbeat_timeout_s"]),
-                              override("safety.heartbeat_timeout_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S),
-                              override("emulator.heartbeat_timeout_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S),
-                              # bring-up writes this into the valves' 0x1016, replacing the emulator's own timeout
-                              override("devices.consumer_heartbeat_s", LOCKSTEP_HEARTBEAT_TIMEOUT_S)]
+            # Its heartbeat watchdogs count loop periods on both sides (rig.can_io, plant_emulator.node_time),
+            # so the config's heartbeat times hold however slowly a busy machine runs the two processes.
+            overrides.insert(1, override("loop.realtime.enabled", False))
     config = load_config(case.config_path, overrides)
     if case.duration_s is not None:
         hold = case.duration_s - config.trajectory.length_s()

@@ -80,20 +80,20 @@ def test_shipped_plans_validate_and_their_configs_load(name: str) -> None:
     assert len(cases) == {"paper": 10, "faults": 7, "robustness": 60}[name]
 
 
-def test_lockstep_cases_give_every_heartbeat_watchdog_the_lockstep_timeout() -> None:
-    # The valve's consumer time is what bring-up writes (0x1016): left at 0.3 s, parallel lockstep cases on a
-    # busy machine tripped EMCY 0x8130 at the start although emulator.heartbeat_timeout_s said 3 s.
-    from drivers.protocol import CanProtocol
-    from rig.build import node_ids
-    from rig.can_devices import sdo_settings
-    from rig.testplan.targets import LOCKSTEP_HEARTBEAT_TIMEOUT_S, case_config
+def test_lockstep_cases_keep_the_configs_heartbeat_times() -> None:
+    # Lockstep's watchdogs count loop periods (model time), so nothing needs widening for a slow machine:
+    # the heartbeat times a case runs with are the config's, in lockstep and in real time alike.
+    from rig.config import load_config
+    from rig.testplan.targets import case_config
 
     p = load_plan(PLANS / "paper.yaml")
-    config = case_config(expand(p, PLANS / "paper.yaml")[0], "emulator")
-    protocol = CanProtocol(node_ids(config.can.nodes))
-    consumer = next(s for s in sdo_settings(config, protocol, "valve_a") if s.index == 0x1016)
-    assert (consumer.value & 0xFFFF) / 1e3 == LOCKSTEP_HEARTBEAT_TIMEOUT_S
-    assert config.safety.heartbeat_timeout_s == config.emulator.heartbeat_timeout_s == LOCKSTEP_HEARTBEAT_TIMEOUT_S
+    case = expand(p, PLANS / "paper.yaml")[0]
+    config, base = case_config(case, "emulator"), load_config(case.config_path)
+    assert config.loop.lockstep and not config.loop.realtime.enabled
+    for section, key in (("safety", "heartbeat_timeout_s"), ("emulator", "heartbeat_timeout_s"),
+                         ("devices", "consumer_heartbeat_s")):
+        assert getattr(getattr(config, section), key) == getattr(getattr(base, section), key)
+    assert "heartbeat_timeout_s" not in config.safety.widen
 
 
 def test_the_faults_plan_covers_every_fault_the_emulator_injects() -> None:
