@@ -38,6 +38,7 @@ from drivers.devices import (
     HeartbeatProducer,
     NmtMaster,
     SyncProducer,
+    Valve,
 )
 from drivers.health import BusHealth
 from drivers.protocol import CanProtocol, NmtState, frame_bits_worst_case
@@ -267,10 +268,11 @@ class CanRig:
         """An EMCY or an e-stop frame arrived: fault() trips this cycle, whatever did not answer."""
         return bool(self.emcy.active) or self.estop.triggered
 
-    def _silence(self, counter: int, due_valves: list) -> str:
-        named = [("encoder", self.encoder), ("pressures", self.pressures),
-                 *((f"valve {'AB'[v.valve_index]}", v) for v in due_valves)]
-        missing = [name for name, device in named if not device.fresh(counter)]
+    def _silence(self, counter: int, due_valves: list[Valve]) -> str:
+        missing = [name for name, fresh in (("encoder", self.encoder.fresh(counter)),
+                                            ("pressures", self.pressures.fresh(counter)),
+                                            *((f"valve {'AB'[v.valve_index]}", v.fresh(counter)) for v in due_valves))
+                   if not fresh]
         return (f"peer silent: no answer from {', '.join(missing)} to SYNC {counter} within "
                 f"{self.settings.lockstep_wait_s:g} s of wall time (lockstep waits for every answer: the "
                 f"emulator stopped, stalled, or drops frames, which only a real-time run rides out)")
