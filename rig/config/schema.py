@@ -183,7 +183,7 @@ def _law_section(law: Law) -> type[_Section]:
     for p in parameters(law.params) if law.params is not None else ():
         b = p.bounds
         fields[p.name] = (p.annotation, Field(p.default, description=b.doc or None, gt=b.gt, ge=b.ge, lt=b.lt, le=b.le))
-    doc = f"controller.{law.key}.*: {law.summary or law.key}'s own parameters (controllers.registry.LAWS)."
+    doc = f"controller.{law.key}.*: the parameters of the law {law.key} alone. {law.summary}".rstrip(". ") + "."
     return create_model(f"{law.key.capitalize()}Params", __base__=_Section, __doc__=doc, **fields)
 
 
