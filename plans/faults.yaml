@@ -37,9 +37,16 @@ scenarios:
     criteria:
       trip: soft limit
 
-  # Frame loss and latency are wall-time faults: in lockstep the rig waits up to 1 s a cycle for its
-  # answers (and the valve's heartbeat watchdog then fires), so these cases run in real time; real-time
-  # cases never run in parallel with others (they would compete for the CPUs).
+  - name: noisy_pressure
+    description: 2 bar of extra Gaussian noise on every pressure reading
+    faults: {noisy_pressure_pa: 2.0e+5, seed: 5}
+    criteria:
+      trip: pressure
+
+  # -- Frame loss and latency (issue 21). Real time: lockstep waits for every answer (a lost frame there is a
+  # "peer silent" trip after 10 s of wall time), so these run on the wall clock, one after the other (a
+  # real-time case competes for the CPUs). Onsets are model time from the arming: 1 s in, the rig has armed
+  # and tracks the cosine, so each case shows what the rig does when frames go missing while it moves.
   - name: frames_dropped
     description: every sensor frame is lost from the start; the rig must never command the valve blind
     faults: {drop_rate: 1.0}
@@ -47,17 +54,41 @@ scenarios:
     criteria:
       trip: sensors not fresh
 
-  - name: latency
+  - name: frames_dropped_while_moving
     description: >-
-      every sensor frame leaves 20 ms after its SYNC; no frame is fresh, the rig refuses to arm (or, when a
-      loaded machine slowed the loop so much that a late frame passed for fresh, trips on staleness)
-    faults: {latency_s: 0.02}
+      from 1 s on, one sensor frame in ten is lost (seeded draws); the rig rides through: a lost frame is a
+      held measurement, and ten lost in a row (safety.stale_cycles; 1e-10 a cycle) would be needed to trip
+    faults: {drop_rate: 0.1, drop_after_s: 1.0, seed: 3}
     realtime: true
     criteria:
-      trip: [sensors not fresh, sensor stale]
+      trip: none
+      frames_lost: {min: 50}    # ~0.2 per cycle over the last second of the cosine: counted, not hidden
+      max_abs_error_m: {max: 0.01}   # tracks as without the fault (1.7 mm here), 6x room for a loaded machine
 
-  - name: noisy_pressure
-    description: 2 bar of extra Gaussian noise on every pressure reading
-    faults: {noisy_pressure_pa: 2.0e+5, seed: 5}
+  - name: frames_lost_while_moving
+    description: from 1 s on every sensor frame is lost; the rig trips on staleness within stale_cycles, mid-run
+    faults: {drop_rate: 1.0, drop_after_s: 1.0}
+    realtime: true
     criteria:
-      trip: pressure
+      trip: sensor stale
+
+  - name: latency_while_moving
+    description: >-
+      from 1 s on every sensor frame leaves 1 ms after its SYNC: past the 0.7 ms sensor wait, so each
+      cycle's own answer is counted lost, but it arrives within the next cycle's wait and is taken there
+      (one period old, never stale): the rig rides through on measurements one cycle late
+    faults: {latency_s: 0.001, latency_after_s: 1.0}
+    realtime: true
+    criteria:
+      trip: none
+      frames_lost: {min: 500}
+      max_abs_error_m: {max: 0.01}   # tracks as without the fault (1.7 mm here), 6x room for a loaded machine
+
+  - name: latency_stale_while_moving
+    description: >-
+      from 1 s on every sensor frame leaves 20 ms after its SYNC, twenty cycles late: no answer is fresh,
+      and the rig trips on staleness after stale_cycles (10 ms), mid-run
+    faults: {latency_s: 0.02, latency_after_s: 1.0}
+    realtime: true
+    criteria:
+      trip: sensor stale

@@ -19,7 +19,9 @@ class FaultParams:
     """Faults to inject (times in seconds of model time, from the rig's arming on; None = never).
 
     drop_rate: probability that each sensor frame (encoder, pressures, valve status) is not sent.
+    drop_after_s: the drops start then (0: from the first SYNC, before the rig arms).
     latency_s: every sensor frame leaves this long after its SYNC was handled.
+    latency_after_s: the latency starts then (0: from the first SYNC).
     stuck_encoder_after_s: the encoder repeats its last count from then on.
     noisy_pressure_pa: extra Gaussian noise (std) on every pressure reading.
     stuck_valve_after_s: every valve spool freezes where it is.
@@ -29,7 +31,9 @@ class FaultParams:
     """
 
     drop_rate: float = 0.0
+    drop_after_s: float = 0.0
     latency_s: float = 0.0
+    latency_after_s: float = 0.0
     stuck_encoder_after_s: float | None = None
     noisy_pressure_pa: float = 0.0
     stuck_valve_after_s: float | None = None
@@ -40,7 +44,7 @@ class FaultParams:
     def __post_init__(self) -> None:
         if not (0.0 <= self.drop_rate <= 1.0):
             raise ValueError(f"drop_rate must lie in [0, 1], got {self.drop_rate!r}")
-        for name in ("latency_s", "noisy_pressure_pa"):
+        for name in ("latency_s", "noisy_pressure_pa", "drop_after_s", "latency_after_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
@@ -56,9 +60,11 @@ class FaultParams:
     def describe(self) -> str:
         """The active faults as one short string ('none' when healthy)."""
         active = []
-        for name in ("drop_rate", "latency_s", "noisy_pressure_pa"):
+        for name, after in (("drop_rate", "drop_after_s"), ("latency_s", "latency_after_s"), ("noisy_pressure_pa", "")):
             if getattr(self, name):
                 active.append(f"{name}={getattr(self, name):g}")
+                if after and getattr(self, after):
+                    active.append(f"{after}={getattr(self, after):g}")
         for name in ("stuck_encoder_after_s", "stuck_valve_after_s", "heartbeat_silence_after_s"):
             if getattr(self, name) is not None:
                 active.append(f"{name}={getattr(self, name):g}")
@@ -83,15 +89,19 @@ class FaultInjector:
         """Whether a stuck-encoder or stuck-valve fault is still to come (the node's cheap per-SYNC test)."""
         return self._pending
 
-    def drop(self) -> bool:
-        """Whether to drop the next sensor frame (one draw per frame, only when a rate is set)."""
+    def drop(self, elapsed_s: float) -> bool:
+        """Whether to drop the next sensor frame (one draw per frame, only when a rate is set and due)."""
         rate = self.params.drop_rate
-        if rate <= 0.0:
+        if rate <= 0.0 or elapsed_s < self.params.drop_after_s:
             return False
         if rate >= 1.0 or self._rng.random() < rate:
             self.dropped += 1
             return True
         return False
+
+    def latency_s(self, elapsed_s: float) -> float:
+        """How long the next sensor frame is held back (0 before latency_after_s)."""
+        return self.params.latency_s if elapsed_s >= self.params.latency_after_s else 0.0
 
     def extra_pressure_noise(self) -> tuple[float, float, float]:
         std = self.params.noisy_pressure_pa

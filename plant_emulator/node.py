@@ -503,10 +503,11 @@ class EmulatorNode:
     # -- sending -------------------------------------------------------------------------------------
     def _emit(self, msg: can.Message) -> None:
         """A sensor frame, through the drop and latency faults."""
-        if self.faults.drop():
+        t = self.plant.t_s   # model time: the faults count from the rig's arming, as the timed ones do
+        if self.faults.drop(t):
             self.stats.frames_dropped += 1
             return
-        latency = self.params.faults.latency_s
+        latency = self.faults.latency_s(t)
         if latency > 0.0:
             self._delayed_seq += 1
             copy = can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data), is_extended_id=False)

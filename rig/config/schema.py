@@ -128,7 +128,9 @@ class Faults(_Section):
     """Fault injection for the emulator (times of model time, from the rig's arming on; null = never)."""
 
     drop_rate: float = Field(0.0, ge=0, le=1)
+    drop_after_s: float = Field(0.0, ge=0, le=MAX_RUN_S)    # the drops start then (0: from the first SYNC)
     latency_s: float = Field(0.0, ge=0, le=1.0)
+    latency_after_s: float = Field(0.0, ge=0, le=MAX_RUN_S)  # the latency starts then (0: from the first SYNC)
     stuck_encoder_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
     noisy_pressure_pa: float = Field(0.0, ge=0, le=1e6)
     stuck_valve_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
