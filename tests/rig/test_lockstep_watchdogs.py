@@ -77,8 +77,10 @@ def test_heartbeat_silence_trips_however_fast_the_loop_runs() -> None:
     # to run this suite: a wall-time watchdog never saw the silence, the loop-period one always does.
     result, _ = run_lockstep("emulator.faults.heartbeat_silence_after_s=0.1", duration_s=1.0)
     assert result.trip is not None and result.trip.startswith("heartbeat of "), result.trip
+    # One timeout past the last heartbeat, which went within a heartbeat period (0.1 s) before the silence
+    # (its phase follows the wall clock at bring-up); the margin is the arming's and the SYNCs' few periods.
     tripped_at = result.records[-1].t_s
-    assert 0.1 + 0.2 <= tripped_at + 0.05 and tripped_at <= 0.1 + 0.2 + 0.1 + 0.05   # timeout past the last beat
+    assert 0.1 - 0.1 + 0.2 - 0.05 <= tripped_at <= 0.1 + 0.2 + 0.05, tripped_at
 
 
 def test_a_silent_peer_ends_a_lockstep_run_with_one_line() -> None:
