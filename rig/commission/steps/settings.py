@@ -83,7 +83,8 @@ class Settings:
     # tune
     poles: tuple[float, ...] = (10.0, 15.0, 20.0, 25.0, 30.0)
     compensations: tuple[Any, ...] = (False, "paper", "observer")   # controller.friction_compensation tried
-    spool_headroom: float = 0.9             # proposed poles keep |command| below this of max_spool_m
+    spool_headroom: float = 0.9             # a command beyond this of max_spool_m counts as saturated
+    saturated_max: float = 0.02             # a candidate may be saturated at most this share of its running time
     bandwidth_per_pole: float = 8.0         # the estimator's bandwidth: this times the pole ...
     bandwidth_min_rad_s: float = 60.0       # ... at least this ...
     bandwidth_max_rate: float = 0.4         # ... at most this share of the loop rate (rad/s per Hz)

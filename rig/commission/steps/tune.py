@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from logs.record import LoopState
+from logs.record import CycleRecord, LoopState
 from rig.commission.session import CommissionError, Session
 from rig.commission.steps.common import (
     Plot,
@@ -37,13 +37,15 @@ def step_tune(session: Session, settings: Settings) -> StepResult:
     trajectory = verification_trajectory(config, settings)
     max_spool = config.plant.valve.max_spool_m
     candidates = _simulate_candidates(config, settings, trajectory)
-    best = _choose(candidates, settings, max_spool)
+    best = _choose(candidates, settings, session)
     pole = best["pole"]
-    result.tables.append(("candidates (identified plant, simulated)", ["pole [rad/s]", "friction comp.", "max |e| [mm]",
-                                                                         "rms e [mm]", "peak |u| [% of max]", "trip"],
+    result.tables.append(("candidates (identified plant, simulated)",
+                          ["pole [rad/s]", "friction comp.", "max |e| [mm]", "rms e [mm]", "peak |u| [% of max]",
+                           f"saturated [% of time, |u| >= {settings.spool_headroom * 100:g} %]", "trip", "chosen"],
                           [[f"-{c['pole']:g} (x3)", c["friction_compensation"] or "off",
                             f"{c['max_error_m'] * 1e3:.2f}", f"{c['rms_error_m'] * 1e3:.2f}",
-                            f"{c['peak_command_m'] / max_spool * 100:.0f}", c["trip"] or "none"] for c in candidates]))
+                            f"{c['peak_command_m'] / max_spool * 100:.0f}", f"{c['saturated'] * 100:.1f}",
+                            c["trip"] or "none", "yes" if c is best else ""] for c in candidates]))
     overlay = {"controller": {"poles": [-pole] * 3, "friction_compensation": best["friction_compensation"]},
                "estimator": {"bandwidth_rad_s": rounded(settings.bandwidth_rad_s(pole, config.loop.period_s), 1)}}
     # Verification on the rig: approach the start, then the chosen controller on the scaled trajectory.
@@ -78,29 +80,50 @@ def _simulate_candidates(config: RigConfig, settings: Settings, trajectory: dict
 
     noise = (measured_pressure_noise_pa(config, settings) if config.commissioning.get("sensors")
              else config.emulator.sensors.pressure_noise_pa)
+    saturated_at = settings.spool_headroom * config.plant.valve.max_spool_m
     candidates = []
     for pole in settings.poles:
         for compensation in settings.compensations:
             outcome = simulate(_trial_config(config, settings, trajectory, pole, compensation, noise))
             s = outcome.summary
-            # The paper's compensation opens the valve fully at breakaway by design: judge the rest.
-            commands = [abs(r.command_a_m) for r in outcome.result.records
-                        if not r.breakaway and r.state == int(LoopState.RUN)]
+            running = [r for r in outcome.result.records if r.state == int(LoopState.RUN)]
             candidates.append({"pole": pole, "friction_compensation": compensation, "trip": outcome.trip,
                                "max_error_m": number(s.get("max_abs_error_m")), "rms_error_m": number(s.get("rms_error_m")),
-                               "peak_command_m": float(np.nanmax(commands)) if commands else math.nan})
+                               "peak_command_m": _peak_command(running), "saturated": _saturated(running, saturated_at)})
     return candidates
 
 
-def _choose(candidates: list[dict[str, Any]], settings: Settings, max_spool: float) -> dict[str, Any]:
-    """The smallest rms error among the candidates that keep their command inside the headroom, without a trip."""
-    fit = [c for c in candidates if c["trip"] is None and c["peak_command_m"] <= settings.spool_headroom * max_spool
-           and math.isfinite(c["max_error_m"])]
-    if not fit:
-        fit = [c for c in candidates if c["trip"] is None and math.isfinite(c["max_error_m"])]
-    if not fit:
+def _peak_command(running: list[CycleRecord]) -> float:
+    commands = [abs(u) for r in running for u in (r.command_a_m, r.command_b_m) if math.isfinite(u)]
+    return max(commands) if commands else math.nan
+
+
+def _saturated(running: list[CycleRecord], limit_m: float) -> float:
+    """The share of the running cycles whose command (either valve's) is at or beyond limit_m.
+
+    A share, not a peak: a breakaway kick (the paper's compensation opens the valve fully, the
+    observer's friction estimate jumps) saturates a few cycles by design and says nothing of the
+    tracking; a law that leans on its limit for long does, and is not one to propose."""
+    if not running:
+        return math.nan
+    hits = sum(1 for r in running if abs(r.command_a_m) >= limit_m or abs(r.command_b_m) >= limit_m)
+    return hits / len(running)
+
+
+def _choose(candidates: list[dict[str, Any]], settings: Settings, session: Session) -> dict[str, Any]:
+    """The best tracking (rms error) among the candidates without a trip that are saturated at most
+    settings.saturated_max of their running time; none such: the least saturated, said so."""
+    untripped = [c for c in candidates if c["trip"] is None and math.isfinite(c["rms_error_m"])]
+    if not untripped:
         raise CommissionError("tune: no candidate pole tracks the scaled trajectory in simulation without a trip")
-    return min(fit, key=lambda c: c["rms_error_m"])
+    fit = [c for c in untripped if c["saturated"] <= settings.saturated_max]
+    if fit:
+        return min(fit, key=lambda c: c["rms_error_m"])
+    best = min(untripped, key=lambda c: (c["saturated"], c["rms_error_m"]))
+    session.say(f"  note: every candidate's command is saturated more than {settings.saturated_max * 100:g} % of its "
+                f"running time (commissioning.settings.saturated_max); the least saturated is proposed "
+                f"({best['saturated'] * 100:.1f} %)")
+    return best
 
 
 def _trial_config(config: RigConfig, settings: Settings, trajectory: dict[str, Any], pole: float,
