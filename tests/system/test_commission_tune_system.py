@@ -43,6 +43,12 @@ def _best(candidates: list[dict], saturated_max: float) -> dict | None:
 def test_tune_proposes_the_compensated_law_that_tracks_and_the_rig_then_tracks_within_2_mm(
         netns: NetNs, tmp_path: Path, plant: str) -> None:
     config = write_config(tmp_path, plant=PLANTS[plant])
+    # As the UML CI plans: on a loaded machine a lockstep process may stall for a second; the valves'
+    # consumer time (written at bring-up, 0.3 s by default) gets what the other heartbeat watchdogs get.
+    with_slack = yaml.safe_load(config.read_text())
+    with_slack.setdefault("devices", {})["consumer_heartbeat_s"] = 2.0
+    with_slack["emulator"]["heartbeat_timeout_s"] = 2.0
+    config.write_text(yaml.safe_dump(with_slack, sort_keys=False))
     done = with_emulator(netns, config, lambda: commission(netns, config, "all"))
     assert done.returncode == 0, done.stderr[-2000:] + done.stdout[-2000:]
     print(f"\n{plant}\n{done.stdout[done.stdout.index('== commission tune'):]}")
