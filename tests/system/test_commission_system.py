@@ -39,16 +39,20 @@ def write_config(tmp_path: Path, **emulator) -> Path:
     config["emulator"]["sensors"].update({"encoder_zero_counts": ZERO_COUNTS, "pressure_noise_pa": 200.0})
     config["emulator"].update(emulator)
     config["logging"] = {"enabled": True, "directory": str(tmp_path / "runs")}
-    # Lockstep on a shared CI machine: a process may be starved for a few hundred ms between two
-    # frames; the heartbeat watchdogs (both ways) get a second instead of 0.3 s.
-    config["safety"]["heartbeat_timeout_s"] = 1.0
-    config["emulator"]["heartbeat_timeout_s"] = 1.0
+    # Lockstep runs its heartbeat watchdogs on wall time: on a shared CI machine a process may be starved
+    # for a second between two frames (measured: load 12-25 on 2 CPUs, 'heartbeat of encoder late for
+    # 1.046 s', the valve's consumer EMCY 0x8130), so every watchdog gets 2 s instead of 0.3 s: the rig's
+    # (widened past its ordinary 1 s), the emulator's and the valves' consumer time written at bring-up.
+    config["safety"].update({"heartbeat_timeout_s": 2.0, "widen": ["heartbeat_timeout_s"]})
+    config["emulator"]["heartbeat_timeout_s"] = 2.0
+    config.setdefault("devices", {})["consumer_heartbeat_s"] = 2.0
     path = tmp_path / "rig.yaml"
     path.write_text(yaml.safe_dump(config, sort_keys=False))
     return path
 
 
-def commission(netns: NetNs, config: Path, *args: str, timeout_s: float = 590.0) -> subprocess.CompletedProcess:
+def commission(netns: NetNs, config: Path, *args: str, timeout_s: float = 1500.0) -> subprocess.CompletedProcess:
+    """`all` takes 3-4 minutes on an idle machine, more than 10 on a loaded one (measured): a guard against hangs."""
     return netns.run(rig_argv("commission", str(config), *args, "--yes", "--quiet", "--set", "loop.lockstep=true"),
                      timeout=timeout_s, cwd=ROOT)
 

@@ -34,7 +34,7 @@ TRACKS_WITHIN_M = 2.0e-3
 
 
 def _best(candidates: list[dict], saturated_max: float) -> dict | None:
-    fit = [c for c in candidates if c["trip"] is None and math.isfinite(c["rms_error_m"])
+    fit = [c for c in candidates if c.get("trip") is None and math.isfinite(c["rms_error_m"])
            and c["saturated"] <= saturated_max]
     return min(fit, key=lambda c: c["rms_error_m"]) if fit else None
 
@@ -43,12 +43,6 @@ def _best(candidates: list[dict], saturated_max: float) -> dict | None:
 def test_tune_proposes_the_compensated_law_that_tracks_and_the_rig_then_tracks_within_2_mm(
         netns: NetNs, tmp_path: Path, plant: str) -> None:
     config = write_config(tmp_path, plant=PLANTS[plant])
-    # As the UML CI plans: on a loaded machine a lockstep process may stall for a second; the valves'
-    # consumer time (written at bring-up, 0.3 s by default) gets what the other heartbeat watchdogs get.
-    with_slack = yaml.safe_load(config.read_text())
-    with_slack.setdefault("devices", {})["consumer_heartbeat_s"] = 2.0
-    with_slack["emulator"]["heartbeat_timeout_s"] = 2.0
-    config.write_text(yaml.safe_dump(with_slack, sort_keys=False))
     done = with_emulator(netns, config, lambda: commission(netns, config, "all"))
     assert done.returncode == 0, done.stderr[-2000:] + done.stdout[-2000:]
     print(f"\n{plant}\n{done.stdout[done.stdout.index('== commission tune'):]}")
@@ -75,13 +69,13 @@ def test_tune_proposes_the_compensated_law_that_tracks_and_the_rig_then_tracks_w
 
     # The tune's own verification on the rig, and a rig run of the same cosine with the calibration.
     verification = tune["verification"]
-    assert verification["trip"] is None and verification["max_error_m"] < TRACKS_WITHIN_M, verification
+    assert verification.get("trip") is None and verification["max_error_m"] < TRACKS_WITHIN_M, verification
     trajectory = tune["trajectory"]
     sets = [f"trajectory.{key}={value}" for key, value in trajectory.items()]
     log = tmp_path / "calibrated.mcap"
     run = with_emulator(netns, config, lambda: run_rig(
         netns, log, "--set", "loop.lockstep=true", "--quiet", "--calibration", str(calibration),
-        *[arg for s in sets for arg in ("--set", s)], config=config))
+        *[arg for s in sets for arg in ("--set", s)], config=config, timeout_s=600.0))
     assert run.returncode == 0, run.stderr[-2000:]
     print(f"calibrated rig run of the scaled cosine: max |e| {run.summary['max_abs_error_m'] * 1e3:.2f} mm, "
           f"rms {run.summary['rms_error_m'] * 1e3:.2f} mm")
