@@ -126,7 +126,7 @@ def test_bad_situations_stop_clearly_with_the_valve_safe(netns: NetNs, tmp_path:
 
 def test_end_stop_not_found_within_the_configured_stroke(netns: NetNs, tmp_path: Path) -> None:
     config = write_config(tmp_path, plant={**TRUTH, "stroke_m": 1.3})      # the cylinder is longer than configured
-    done = with_emulator(netns, config, lambda: commission(netns, config, "all", timeout_s=400))
+    done = with_emulator(netns, config, lambda: commission(netns, config, "all"))
     assert done.returncode == 1, done.stderr[-2000:]
     assert "stroke: no positive end stop within 1.020 m" in done.stderr
     cycles = read_run(sorted((tmp_path / "runs").glob("*stroke*.mcap"))[-1]).cycles
