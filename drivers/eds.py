@@ -13,19 +13,18 @@ from pathlib import Path
 import canopen
 from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
 
-HERE = Path(__file__).resolve().parent
-PROFILE_EDS = {"cia406": "encoder_cia406.eds", "cia404": "pressures_cia404.eds", "cia408": "valve_cia408.eds"}
-PROFILE_OF_ROLE = {"encoder": "cia406", "pressures": "cia404", "valve_a": "cia408", "valve_b": "cia408"}
+from drivers import catalogue
+
 TPDO1_COMM, TPDO1_MAP, RPDO1_COMM, RPDO1_MAP = 0x1800, 0x1A00, 0x1400, 0x1600
 
 MappedObject = tuple[int, int, int]    # (index, subindex, bits)
 
 
-def eds_path(role: str, override: str | Path | None = None) -> Path:
-    """The EDS of a role: the given file, else the profile's file in drivers/."""
+def eds_path(role: str, override: str | Path | None = None, driver: str | None = None) -> Path:
+    """The EDS of a role: the given file, else its driver's (drivers.catalogue; None: the role's default)."""
     if override is not None:
         return Path(override)
-    return HERE / PROFILE_EDS[PROFILE_OF_ROLE[role]]
+    return catalogue.driver(role, driver or catalogue.default_driver(role)).eds_path
 
 
 def load_od(path: str | Path, node_id: int) -> ObjectDictionary:

@@ -35,12 +35,15 @@ from pathlib import Path
 import can
 
 from controllers.types import ValveLayout
+from drivers import catalogue
 from drivers.bus import BusPort
+from drivers.catalogue import VALVE_ROLES
 from drivers.device_side import DeviceSide
 from drivers.eds import eds_path, load_od
 from drivers.protocol import SYNC_COUNTER_MAX, CanProtocol, NmtState, NodeIds
 from plant_emulator.faults import FaultInjector, FaultParams
 from plant_emulator.node_devices import (
+    COUNTERPARTS,
     DeviceSettings,
     EmulatedDevice,
     EncoderDevice,
@@ -61,8 +64,6 @@ STALE_SYNC_PERIODS = 2.0             # real time: a SYNC queued longer than this
 # Lockstep: the valves' watchdogs count SYNCs, so a rig that stops sending them mid-run (killed, stalled)
 # would never be noticed; this long of wall time without a frame from the rig, an enabled valve goes safe.
 LOCKSTEP_SILENCE_S = 30.0
-VALVE_ROLES = ("valve_a", "valve_b")
-ROLES = ("encoder", "pressures", *VALVE_ROLES)
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,6 +83,7 @@ class NodeParams:
     start_operational: bool = False       # False: CANopen boot (pre-operational until NMT start)
     faults: FaultParams = field(default_factory=FaultParams)
     eds: Mapping[str, str] = field(default_factory=dict)          # role -> EDS file (default: drivers/)
+    emulated_by: Mapping[str, str] = field(default_factory=dict)  # role -> COUNTERPARTS key (default: catalogue's)
     without_sdo: frozenset[str] = frozenset()                      # roles that are DBC-only devices
     without_counter: frozenset[str] = frozenset()                  # roles whose TPDO has no SYNC-counter byte
     absent: frozenset[str] = frozenset()                           # roles nobody impersonates
@@ -96,8 +98,7 @@ class NodeParams:
             raise ValueError(f"NodeParams.rpdo_deadline_s must be finite and >= 0, got {self.rpdo_deadline_s!r}")
 
     def roles(self) -> tuple[str, ...]:
-        used = ROLES[: 2 + self.layout.valve_count]
-        return tuple(role for role in used if role not in self.absent)
+        return tuple(role for role in catalogue.roles_for(self.layout.valve_count) if role not in self.absent)
 
 
 @dataclass(slots=True)
@@ -172,11 +173,10 @@ class EmulatorNode:
             rpdo_deadline_s=p.rpdo_deadline_s,
         )
         args = (role, node_id, self.protocol, self.side, load_od(path, node_id), settings, self._send)
-        if role == "encoder":
-            return EncoderDevice(*args)
-        if role == "pressures":
-            return PressureDevice(*args)
-        return ValveDevice(*args, index=VALVE_ROLES.index(role), max_spool_m=self.plant.params.cylinder.max_spool_m)
+        counterpart = COUNTERPARTS[p.emulated_by.get(role) or catalogue.driver(role, catalogue.default_driver(role)).emulated_by]
+        if issubclass(counterpart, ValveDevice):
+            return counterpart(*args, index=VALVE_ROLES.index(role), max_spool_m=self.plant.params.cylinder.max_spool_m)
+        return counterpart(*args)
 
     def _routes(self) -> dict[int, Callable[[can.Message], object]]:
         ids = self.protocol.ids

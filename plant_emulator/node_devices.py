@@ -20,6 +20,7 @@ import can
 from canopen.objectdictionary import ObjectDictionary
 from canopen.sdo import SdoAbortedError
 
+from drivers.catalogue import TPDO_MESSAGES
 from drivers.device_side import DeviceSide
 from drivers.protocol import SYNC_COUNTER_MAX, CanProtocol, ControlWord, StatusWord
 from plant_emulator.node_emcy import (
@@ -36,8 +37,6 @@ from plant_emulator.node_sdo import ABORT_VALUE_RANGE, DeviceDictionary, SdoEndp
 
 Send = Callable[[can.Message], object]
 
-TPDO_MESSAGES = {"encoder": "Encoder_Position", "pressures": "Pressures",
-                 "valve_a": "ValveA_Status", "valve_b": "ValveB_Status"}
 RPDO_MESSAGES = {"valve_a": "ValveA_Setpoint", "valve_b": "ValveB_Setpoint"}
 
 
@@ -366,3 +365,12 @@ class ValveDevice(EmulatedDevice):
         self.emcy.signal(EMCY_HEARTBEAT_ERROR)
         self.nmt.communication_error(int(self.dictionary.value(0x1029, 1)))
         self.on_state_change()
+
+
+# The emulator's counterpart of each driver of drivers.catalogue (its `emulated_by`): what impersonates
+# a device of that driver on the bus. tests/drivers/test_catalogue.py checks every row has one.
+COUNTERPARTS: dict[str, type[EmulatedDevice]] = {
+    "encoder": EncoderDevice,
+    "pressure_transmitters": PressureDevice,
+    "valve_amplifier": ValveDevice,
+}

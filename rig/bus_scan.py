@@ -21,7 +21,7 @@ from drivers.bringup import DeviceSpec, Identity, answers, read_identity, remote
 from drivers.bus import open_bus
 from drivers.protocol import CanProtocol, NmtState
 from rig.build import node_ids
-from rig.can_devices import device_roles, device_spec
+from rig.can_devices import device_roles, device_spec, driver_row
 from rig.config import RigConfig
 
 STATE_NAMES = {int(s): s.name.lower().replace("_", "-") for s in NmtState}
@@ -67,9 +67,8 @@ def scan(config: RigConfig, listen_s: float | None = None) -> tuple[list[NodeRep
 
 
 def _spec_for_scan(config: RigConfig, protocol: CanProtocol, role: str) -> DeviceSpec:
-    device = getattr(config.devices, role)
-    if device.driver == "dbc":
-        return DeviceSpec(role, getattr(protocol.node_ids, role), "dbc", None)
+    if not driver_row(config, role).sdo:   # listened to, not asked (allowed here without allow_without_sdo)
+        return DeviceSpec(role, getattr(protocol.node_ids, role), getattr(config.devices, role).driver, None)
     return device_spec(config, protocol, role)
 
 

@@ -1,31 +1,24 @@
-"""Which driver each device gets, from the config's `devices` section.
+"""Which driver each device gets: the config's `devices.<role>.driver`, looked up in drivers.catalogue.
 
 The cyclic part of every driver is the DBC's (drivers.devices classes on the
-generated codecs); a CiA profile driver adds its EDS and the SDO settings that
-bring-up writes and reads back. A second valve driver is one more entry in
-VALVE_DRIVERS (any class with the `Valve` protocol).
+generated codecs); a driver with SDO adds its EDS and the SDO settings that
+bring-up writes and reads back. A new driver is one class and one catalogue row.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 from controllers.types import ValveLayout
+from drivers import catalogue
 from drivers.bringup import DeviceSpec, SdoSetting
-from drivers.devices import Encoder, PositionSensor, PressureSensor, PressureSensors, Valve, ValveAmplifier
+from drivers.catalogue import ROLES, TPDO_MESSAGES, VALVE_ROLES
+from drivers.devices import PositionSensor, PressureSensor, Valve
 from drivers.eds import RPDO1_COMM, TPDO1_COMM, eds_path, load_od
 from drivers.protocol import CanProtocol
 from rig.config import ConfigError, RigConfig
 
-VALVE_ROLES = ("valve_a", "valve_b")
-TPDO_MESSAGE = {"encoder": "Encoder_Position", "pressures": "Pressures",
-                "valve_a": "ValveA_Status", "valve_b": "ValveB_Status"}
 RPDO_EVENT_DRIVEN = 255     # 0x1400:02: a setpoint is applied when it arrives
-
-POSITION_DRIVERS: dict[str, Callable[..., PositionSensor]] = {"cia406": Encoder, "dbc": Encoder}
-PRESSURE_DRIVERS: dict[str, Callable[..., PressureSensor]] = {"cia404": PressureSensors, "dbc": PressureSensors}
-VALVE_DRIVERS: dict[str, Callable[..., Valve]] = {"cia408": ValveAmplifier, "dbc": ValveAmplifier}
 
 
 @dataclass(frozen=True)
@@ -40,8 +33,7 @@ class RigDevices:
     without_counter: frozenset[str] = frozenset()   # roles whose TPDO carries no SYNC counter
 
     def by_role(self) -> dict[str, PositionSensor | PressureSensor | Valve]:
-        return dict(zip(("encoder", "pressures", *VALVE_ROLES), (self.encoder, self.pressures, *self.valves),
-                        strict=False))
+        return dict(zip(ROLES, (self.encoder, self.pressures, *self.valves), strict=False))
 
     @property
     def sdo_specs(self) -> tuple[DeviceSpec, ...]:
@@ -49,19 +41,25 @@ class RigDevices:
 
 
 def device_roles(layout: ValveLayout) -> tuple[str, ...]:
-    return ("encoder", "pressures", *VALVE_ROLES[: layout.valve_count])
+    return catalogue.roles_for(layout.valve_count)
+
+
+def driver_row(config: RigConfig, role: str) -> catalogue.Driver:
+    """The catalogue's row of the driver the config gives a role (the config has checked the pair)."""
+    return catalogue.driver(role, getattr(config.devices, role).driver)
 
 
 def can_devices(config: RigConfig, protocol: CanProtocol) -> RigDevices:
     layout = ValveLayout(config.plant.valve.layout)
     roles = device_roles(layout)
     specs = tuple(device_spec(config, protocol, role) for role in roles)
-    drivers = {spec.role: spec.driver for spec in specs}
+    classes = {role: driver_row(config, role).device_class() for role in roles}
     resolution = protocol.encoder_resolution_m
-    encoder = POSITION_DRIVERS[drivers["encoder"]](
+    encoder: PositionSensor = classes["encoder"](
         protocol, resolution_m=resolution, zero_offset_m=config.calibration.encoder_zero_counts * resolution)
-    pressures = PRESSURE_DRIVERS[drivers["pressures"]](protocol)
-    valves = tuple(VALVE_DRIVERS[drivers[role]](protocol, None, i) for i, role in enumerate(roles[2:]))
+    pressures: PressureSensor = classes["pressures"](protocol)
+    valves: tuple[Valve, ...] = tuple(classes[role](protocol, None, i)
+                                      for i, role in enumerate(r for r in roles if r in VALVE_ROLES))
     without = [spec.label for spec in specs if spec.od is None]
     notes = (f"devices without SDO (driver dbc): {', '.join(without)}: their heartbeat times, RPDO deadline "
              f"and transmission types are neither set nor checked",) if without else ()
@@ -72,13 +70,13 @@ def can_devices(config: RigConfig, protocol: CanProtocol) -> RigDevices:
 def device_spec(config: RigConfig, protocol: CanProtocol, role: str) -> DeviceSpec:
     device = getattr(config.devices, role)
     node_id = getattr(protocol.node_ids, role)
-    if device.driver == "dbc":
+    if not driver_row(config, role).sdo:
         if not config.devices.allow_without_sdo:
-            raise ConfigError(f"devices.{role}.driver: dbc devices get no SDO bring-up; "
+            raise ConfigError(f"devices.{role}.driver: {device.driver} devices get no SDO bring-up; "
                               f"set devices.allow_without_sdo: true to run them anyway")
-        return DeviceSpec(role, node_id, "dbc", None)
+        return DeviceSpec(role, node_id, device.driver, None)
     try:
-        od = load_od(eds_path(role, device.eds), node_id)
+        od = load_od(eds_path(role, device.eds, device.driver), node_id)
     except ValueError as exc:
         raise ConfigError(f"devices.{role}.eds: {exc}") from None
     return DeviceSpec(role, node_id, device.driver, od, sdo_settings(config, protocol, role))
@@ -88,7 +86,7 @@ def sdo_settings(config: RigConfig, protocol: CanProtocol, role: str) -> tuple[S
     """What bring-up writes (and reads back) on one device."""
     settings = [
         SdoSetting(0x1017, 0, _ms(config.can.heartbeat_period_s, "can.heartbeat_period_s")),
-        SdoSetting(TPDO1_COMM, 2, protocol.sync_divider(TPDO_MESSAGE[role]) or 1),
+        SdoSetting(TPDO1_COMM, 2, protocol.sync_divider(TPDO_MESSAGES[role]) or 1),
     ]
     if role in VALVE_ROLES:
         devices = config.devices

@@ -31,6 +31,7 @@ import can
 from controllers.types import ValveLayout
 from drivers.bringup import BringUpError, BringUpReport, bring_up, sdo_network
 from drivers.bus import BusPort, open_bus
+from drivers.catalogue import VALVE_ROLES, roles_for
 from drivers.devices import (
     EmcyMonitor,
     EStopListener,
@@ -49,7 +50,6 @@ from rig.clock import Clock
 from rig.rig_io import DeviceReport, RigIOError, Sample
 
 NAN = math.nan
-_VALVE_ROLES = ("valve_a", "valve_b")
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ class CanRig:
         protocol, s = self.protocol, self.settings
         self.open()
         sink = self._send_frame
-        self.device_roles = ("encoder", "pressures") + _VALVE_ROLES[: self.valve_count]
+        self.device_roles = roles_for(self.valve_count)
         self.heartbeats = HeartbeatMonitor(protocol, dict.fromkeys(self.device_roles, s.heartbeat_timeout_s),
                                            clock=self._now)
         self.emcy = EmcyMonitor(protocol, self.device_roles)
@@ -196,8 +196,8 @@ class CanRig:
             self.emcy.pop_events()
             self.router.receive_until(self._port, time.perf_counter() + confirm_s, clock=time.perf_counter)
             for event in self.emcy.pop_events():
-                if event.is_reset and event.role in _VALVE_ROLES:
-                    faulted.add("AB"[_VALVE_ROLES.index(event.role)])
+                if event.is_reset and event.role in VALVE_ROLES:
+                    faulted.add("AB"[VALVE_ROLES.index(event.role)])
         return sorted(faulted)
 
     def arm(self, now_s: float) -> None:

@@ -12,7 +12,9 @@ import sys
 from typing import TextIO
 
 from controllers.types import ValveLayout
+from drivers import catalogue
 from drivers.bus import BusPort, accept_only, open_bus
+from drivers.eds import eds_path
 from drivers.protocol import CanProtocol
 from plant_emulator.faults import FaultParams
 from plant_emulator.node import EmulatorNode, NodeParams
@@ -31,7 +33,10 @@ def fault_params(faults: cfg.Faults) -> FaultParams:
 
 
 def node_params(config: cfg.RigConfig) -> NodeParams:
+    """The emulator's node as the config describes it: each role impersonated by the counterpart of
+    its configured driver (drivers.catalogue), with that driver's EDS."""
     emulator = config.emulator
+    devices = {role: getattr(config.devices, role) for role in catalogue.ROLES}
     return NodeParams(
         layout=ValveLayout(config.true_plant().valve.layout),
         node_ids=build.node_ids(config.can.nodes),
@@ -42,15 +47,13 @@ def node_params(config: cfg.RigConfig) -> NodeParams:
         idle_step_s=emulator.idle_step_s,
         start_operational=emulator.start_operational,
         faults=fault_params(emulator.faults),
-        eds={role: getattr(config.devices, role).eds for role in _ROLES if getattr(config.devices, role).eds},
-        without_sdo=frozenset(role for role in _ROLES if getattr(config.devices, role).driver == "dbc"),
-        without_counter=frozenset(role for role in _ROLES if not getattr(config.devices, role).sync_counter),
+        eds={role: str(eds_path(role, device.eds, device.driver)) for role, device in devices.items()},
+        emulated_by={role: catalogue.driver(role, device.driver).emulated_by for role, device in devices.items()},
+        without_sdo=frozenset(role for role, device in devices.items() if not catalogue.driver(role, device.driver).sdo),
+        without_counter=frozenset(role for role, device in devices.items() if not device.sync_counter),
         absent=frozenset(emulator.absent),
         device_types={str(role): value for role, value in emulator.device_types.items()},
     )
-
-
-_ROLES = ("encoder", "pressures", "valve_a", "valve_b")
 
 
 def build_plant(config: cfg.RigConfig, warm_up: bool = False) -> Plant:

@@ -18,6 +18,8 @@ from pydantic import ConfigDict, Field, create_model, field_validator, model_val
 
 from controllers.params import parameters
 from controllers.registry import LAWS, Law, law_named
+from drivers import catalogue
+from drivers.catalogue import Role
 from rig.config.loading import _deep_merge, read_raw
 from rig.config.validation import ConfigError, _free_form_error, _Section, _validate
 from rig.config.widening import check_cross_ordinary, check_field_ordinary, check_widen_names, safety_limit
@@ -151,9 +153,8 @@ class Emulator(_Section):
     start_operational: bool = False
     idle_step_s: float = Field(1.0e-3, ge=1e-5, le=0.1)   # real time: advance the model at least this often
     # Test hooks for `rig bus scan`: roles the emulator does not impersonate, and 0x1000 values it reports instead.
-    absent: list[Literal["encoder", "pressures", "valve_a", "valve_b"]] = Field(default_factory=list)
-    device_types: dict[Literal["encoder", "pressures", "valve_a", "valve_b"], Annotated[int, Field(ge=0, le=2**32 - 1)]] = (
-        Field(default_factory=dict))
+    absent: list[Role] = Field(default_factory=list)
+    device_types: dict[Role, Annotated[int, Field(ge=0, le=2**32 - 1)]] = Field(default_factory=dict)
 
 
 # ---------------------------------------------------------------- controller
@@ -418,9 +419,10 @@ class Can(_Section):
 
 
 class Device(_Section):
-    """Which driver a device gets: its CiA profile (EDS, SDO bring-up) or `dbc` (cyclic frames only, no SDO)."""
+    """Which driver a device gets: a driver of its role in drivers.catalogue (EDS, SDO bring-up) or `dbc`
+    (cyclic frames only, no SDO). Devices checks the name against the role."""
 
-    driver: Literal["cia406", "cia404", "cia408", "dbc"]
+    driver: str = Field(min_length=1, max_length=64)
     eds: str | None = Field(None, min_length=1, max_length=4096)   # None: the driver's EDS in drivers/
     # true: its TPDO ends with the SYNC-counter byte (object 0x2000, as the emulator's devices and the
     # EDS in drivers/ map it); false: a catalogue device that cannot map it sends the frame one byte
@@ -428,14 +430,14 @@ class Device(_Section):
     sync_counter: bool = True
 
 
-_ROLE_PROFILE = {"encoder": "cia406", "pressures": "cia404", "valve_a": "cia408", "valve_b": "cia408"}
-
-
 class Devices(_Section):
-    encoder: Device = Device(driver=_ROLE_PROFILE["encoder"])
-    pressures: Device = Device(driver=_ROLE_PROFILE["pressures"])
-    valve_a: Device = Device(driver=_ROLE_PROFILE["valve_a"])
-    valve_b: Device = Device(driver=_ROLE_PROFILE["valve_b"])
+    """One field per role of drivers.catalogue (tests/drivers/test_catalogue.py keeps them the same),
+    each defaulting to its role's first driver there."""
+
+    encoder: Device = Device(driver=catalogue.default_driver("encoder"))
+    pressures: Device = Device(driver=catalogue.default_driver("pressures"))
+    valve_a: Device = Device(driver=catalogue.default_driver("valve_a"))
+    valve_b: Device = Device(driver=catalogue.default_driver("valve_b"))
     allow_without_sdo: bool = False        # true: `dbc` devices (no SDO) are allowed, with a warning
     # valves' RPDO event timer 0x1400:05 and consumer time for the rig 0x1016: ms on the bus.
     # rpdo_deadline_s null: safety.stale_cycles loop periods (10 ms at 1 kHz by default)
@@ -446,19 +448,20 @@ class Devices(_Section):
     @model_validator(mode="before")
     @classmethod
     def _role_profile_by_default(cls, raw: Any) -> Any:
-        """`devices.encoder.sync_counter: false` alone keeps the role's profile driver."""
+        """`devices.encoder.sync_counter: false` alone keeps the role's default driver."""
         if isinstance(raw, dict):
-            raw = {role: {"driver": _ROLE_PROFILE[role], **value}
-                   if role in _ROLE_PROFILE and isinstance(value, dict) and "driver" not in value else value
+            raw = {role: {"driver": catalogue.default_driver(role), **value}
+                   if role in catalogue.ROLES and isinstance(value, dict) and "driver" not in value else value
                    for role, value in raw.items()}
         return raw
 
     @model_validator(mode="after")
     def _drivers_fit_roles(self) -> Devices:
-        for role, profile in _ROLE_PROFILE.items():
-            driver = getattr(self, role).driver
-            if driver not in (profile, "dbc"):
-                raise ValueError(f"{role}.driver: {driver} is not a driver for the {role} (use {profile} or dbc)")
+        for role in catalogue.ROLES:
+            try:
+                catalogue.driver(role, getattr(self, role).driver)
+            except ValueError as exc:
+                raise ValueError(f"{role}.driver: {exc}") from None
         return self
 
 

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from drivers import catalogue
+from drivers.catalogue import TPDO_MESSAGES
 from drivers.eds import (
-    PROFILE_OF_ROLE,
     RPDO1_COMM,
     RPDO1_MAP,
     TPDO1_COMM,
@@ -28,7 +29,7 @@ SIGNAL_OBJECTS = {
     "ValveA_Setpoint": {"ControlWord": (0x6040, 0), "Setpoint": (0x6300, 1)},
     "ValveB_Setpoint": {"ControlWord": (0x6040, 0), "Setpoint": (0x6300, 1)},
 }
-TPDO = {"encoder": "Encoder_Position", "pressures": "Pressures", "valve_a": "ValveA_Status", "valve_b": "ValveB_Status"}
+TPDO = TPDO_MESSAGES
 RPDO = {"valve_a": "ValveA_Setpoint", "valve_b": "ValveB_Setpoint"}
 MANDATORY = (0x1000, 0x1001, 0x1017, 0x1018, 0x1029, TPDO1_COMM, TPDO1_MAP)
 NODES = NodeIds(rig=0x05, encoder=0x11, pressures=0x22, valve_a=0x33, valve_b=0x34)   # not the DBC's defaults
@@ -70,7 +71,7 @@ def test_every_device_has_the_mandatory_objects_and_its_profile(role: str) -> No
         assert index in od, f"{role}: {index:#06x} missing"
     if role.startswith("valve"):
         assert 0x1016 in od and RPDO1_COMM in od and RPDO1_MAP in od and 5 in od[RPDO1_COMM]
-    profile = int(PROFILE_OF_ROLE[role].removeprefix("cia"))
+    profile = int(catalogue.default_driver(role).removeprefix("cia"))
     assert device_type(od) & 0xFFFF == profile
     assert od[0x1018][2].default == int(str(profile), 16)    # product code 0x0406: the profile number
     for index, sub, bits in pdo_mapping(od, TPDO1_MAP):
