@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from logs.mcap_scan import LogError
 from logs.reader import read_run
 from logs.recover import recover
 from logs.writer import InProcessLogWriter, LogWriter
@@ -45,6 +46,19 @@ def _wait_gone(pid: int, timeout_s: float = 20.0) -> None:
             return
         time.sleep(0.05)
     raise AssertionError(f"process {pid} still running after {timeout_s} s")
+
+
+def _wait_for_a_chunk(path: Path, timeout_s: float = 30.0) -> None:
+    """Until the file being written holds a readable cycle (a hang guard, no wall-clock claim)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            if read_run(path).n_cycles > 0:
+                return
+        except (LogError, OSError):
+            pass
+        assert time.monotonic() < deadline, f"{path}: no cycle readable after {timeout_s:g} s"
+        time.sleep(0.02)
 
 
 def _assert_cycles_consecutive(run) -> None:
@@ -87,7 +101,7 @@ def test_killed_writer_is_reported_and_the_file_recovers(tmp_path):
         writer.write_cycle(make_record(i, rng), make_frames(i, rng))
         written += 1
         time.sleep(0.0005)
-    time.sleep(0.3)  # let the writer close a chunk or two
+    _wait_for_a_chunk(path)  # the writer has closed a chunk (a loaded machine gets there later)
     os.kill(writer.pid, signal.SIGKILL)
     _wait_gone(writer.pid)
     deadline = time.monotonic() + 10

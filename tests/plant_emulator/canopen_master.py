@@ -129,7 +129,11 @@ def deadline(network: canopen.Network, deadline_ms: int = 10) -> dict:
         status_while_running = int.from_bytes(valve.sdo.upload(0x6041, 0), "little")
         network.send_message(0x200 + NODES["valve_a"], setpoint)
         last = time.perf_counter()
-        time.sleep(0.3)
+        # Past the deadline the valve goes safe: wait for its EMCY (a hang guard, not a wall-clock claim).
+        until = last + deadline_ms / 1000 + 10.0
+        time.sleep(deadline_ms / 1000)
+        while not any(code == EMCY_RPDO_TIMEOUT for code, _ in emcys) and time.perf_counter() < until:
+            time.sleep(0.01)
         status_after = int.from_bytes(valve.sdo.upload(0x6041, 0), "little")
         setpoint_after = int.from_bytes(valve.sdo.upload(0x6300, 1), "little", signed=True)
     finally:

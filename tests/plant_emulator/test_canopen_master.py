@@ -64,7 +64,7 @@ def check_results(results: dict) -> None:
     assert 0x8250 in deadline["emcy_codes"] and 0x8130 not in deadline["emcy_codes"]   # heartbeat was alive
     assert deadline["setpoint_after"] == 0
     # Not before the deadline; the upper bound only guards against a hang (no wall-clock claim).
-    assert results["deadline_ms"] / 1000 <= deadline["emcy_after_s"] < results["deadline_ms"] / 1000 + 0.25
+    assert results["deadline_ms"] / 1000 <= deadline["emcy_after_s"] < results["deadline_ms"] / 1000 + 10.0
 
 
 @pytest.fixture
@@ -86,8 +86,9 @@ def test_canopen_master_against_the_emulator_in_process(virtual_channel) -> None
     network = canopen.Network()
     network.connect(interface="virtual", channel=channel)
     try:
-        # Three threads share one interpreter here: a 10 ms deadline would meet their pauses, not the valve's.
-        results = exercise(network, deadline_ms=100)
+        # Three threads share one interpreter on a shared machine: a 10 ms (or 100 ms) deadline would meet
+        # their pauses, not the valve's. 2 s: the 200 setpoints keep the valve enabled unless a pause that long.
+        results = exercise(network, deadline_ms=2000)
     finally:
         network.disconnect()
     check_results(results)

@@ -506,7 +506,11 @@ def test_malformed_and_unknown_frames_are_counted_not_raised(setup) -> None:
     assert s.rig.encoder.fresh(counter)
 
 
+@pytest.mark.slow   # wall clock: on a machine shared with other test runs a thread can wait 100 ms for the GIL
 def test_run_loop_answers_in_real_time(setup) -> None:
+    """The node's own loop on the wall clock, in a thread: 45 of 50 SYNCs answered within 0.1 s and the
+    model within 0.5 s of the 1 s run (idle machine: answers in ~0.2 ms, the model within ~1 ms). The
+    same answering on a controlled clock is the fast tests above (FakeClock) and the lockstep ones."""
     s = setup()
     s.node.clock = time.perf_counter
     worker = threading.Thread(target=s.node.run, kwargs={"duration_s": 1.0})

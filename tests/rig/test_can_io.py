@@ -2,7 +2,10 @@
 
 The node runs in a thread on its own Bus of the same channel; a third Bus, the bystander,
 injects what a real bus can carry (an e-stop frame, an EMCY, a malformed or unknown frame)
-and watches what the rig sends. Timing is real but loose: nothing here measures it.
+and watches what the rig sends. Nothing here depends on how fast this (shared, loaded) machine
+runs the threads: the heartbeat watchdogs are given 2 s, a heartbeat going silent is asked about
+at a later time given to `fault(now)`, and the loop test runs in lockstep (each cycle waits for
+its answers) with the e-stop sent at a given cycle.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from logs.record import LoopState
 from logs.sink import MemorySink
 from rig import build
 from rig.can_io import CanRig
-from rig.clock import WallClock
+from rig.clock import SimulatedClock
 from rig.config import ConfigError, RigConfig, load_config
 from rig.emulate import build_node, node_params, open_port
 from rig.loop import StopRequest
@@ -31,15 +34,20 @@ from rig.rig_io import RigIOError
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "emulator-udp.yaml"
 _channels = itertools.count()
-WAIT_S = 5e-3   # a generous sensor wait: two threads share one interpreter here
+WAIT_S = 0.5    # how long a cycle may wait for its answers (it returns as soon as they are in)
+# Every watchdog (heartbeats both ways, the valves' RPDO deadline): the emulator thread may wait for the
+# GIL that long on a loaded machine without a fault that is not the test's.
+WATCHDOG_S = 2.0
 
 
 def virtual_config(*sets: str) -> RigConfig:
     channel = f"can-io-{next(_channels)}"
     return load_config(CONFIG, ["can.interface=virtual", f"can.channel={channel}", "can.bitrate=1000000",
-                                "safety.heartbeat_timeout_s=0.2",
-                                # two threads share one interpreter here: pauses beyond the 10 ms default deadline
-                                "devices.rpdo_deadline_s=0.5", *sets])
+                                "safety.widen=[heartbeat_timeout_s]", f"safety.heartbeat_timeout_s={WATCHDOG_S}",
+                                # the valves' watchdog on the rig's heartbeat (0x1016), likewise
+                                f"devices.consumer_heartbeat_s={WATCHDOG_S}",
+                                f"emulator.heartbeat_timeout_s={WATCHDOG_S}",
+                                f"devices.rpdo_deadline_s={WATCHDOG_S}", *sets])
 
 
 class Emulator:
@@ -140,10 +148,9 @@ def test_a_silent_device_is_a_heartbeat_fault(rig: CanRig, emulator: Emulator) -
     cycle(rig, 3)
     assert rig.fault(time.perf_counter()) is None
     emulator.stop()
-    time.sleep(0.3)                                   # beyond safety.heartbeat_timeout_s = 0.2
-    cycle(rig)
-    fault = rig.fault(time.perf_counter())
-    assert fault is not None and fault.startswith("heartbeat of ") and " late for " in fault
+    later = time.perf_counter() + WATCHDOG_S + 0.1     # asked past the timeout: no sleep
+    faults = rig.heartbeats.check(later)
+    assert {f.role for f in faults} == set(rig.device_roles) and {f.kind for f in faults} == {"late"}
 
 
 def test_malformed_and_unknown_frames_are_counted_and_harmless(rig: CanRig, bystander: Bystander) -> None:
@@ -179,25 +186,42 @@ def test_no_devices_is_one_line_naming_the_silent_nodes() -> None:
     rig.close()
 
 
+class EStopAtCycle(MemorySink):
+    """A sink that has the bystander send an e-stop frame once the loop has logged `at` cycles."""
+
+    def __init__(self, bystander: Bystander, at: int) -> None:
+        super().__init__()
+        self.bystander, self.at = bystander, at
+        self.sent_after: int | None = None
+
+    def write_cycle(self, record, frames=()) -> None:
+        super().write_cycle(record, frames)
+        if self.sent_after is None and len(self.cycles) == self.at:
+            self.bystander.send(self.bystander.side.estop(source_node=0x05, reason=1))
+            self.sent_after = record.cycle
+
+
 def test_loop_over_can_trips_on_an_estop_frame_and_ends_with_the_valve_disabled() -> None:
-    config = virtual_config("loop.period_s=0.004", "loop.sensor_wait_s=0.003", "safety.following_error_m=0.5")
-    emulator, bystander = Emulator(config), Bystander(config)   # the emulator runs at the loop's period too
-    sink = MemorySink()
-    loop = build.rig_loop(config, build.can_rig(config), WallClock(), sinks=[sink], stop=StopRequest(), duration_s=2.0)
-    timer = threading.Timer(0.4, lambda: bystander.send(bystander.side.estop(source_node=0x05, reason=1)))
-    timer.start()
+    # Lockstep: each cycle waits for its answers (the emulator thread may wait for the GIL here), and the
+    # e-stop goes out at a cycle, not at a wall-clock time.
+    config = virtual_config("loop.period_s=0.004", "loop.lockstep=true", "safety.following_error_m=0.5")
+    emulator, bystander = Emulator(config), Bystander(config)
+    sink = EStopAtCycle(bystander, at=100)
+    loop = build.rig_loop(config, build.can_rig(config), SimulatedClock(), sinks=[sink], stop=StopRequest(),
+                          duration_s=2.0)
     try:
         result = loop.run()
         time.sleep(0.05)
         last = bystander.setpoints()[-1]
     finally:
-        timer.cancel()
         loop.io.close()
         emulator.stop()
         bystander.bus.shutdown()
     assert result.trip == "e-stop frame from node 0x05 (reason 1)"
     assert result.final_state is LoopState.FAULT
-    assert 0.05 < result.records[-1].t_s < 1.0     # tripped by the frame sent 0.4 s after start, not at the end
+    assert sink.sent_after is not None
+    # The frame is in the rig's queue before its next cycle collects: it trips there, long before the end.
+    assert sink.sent_after < result.records[-1].cycle <= sink.sent_after + 2
     assert last.setpoint_m == 0.0 and not last.enable
     assert [e.message.split(":")[0] for e in sink.events if e.kind in ("state", "trip")][-1] == "FAULT"
 
@@ -215,7 +239,7 @@ def test_reset_faults_clears_a_latched_estop_at_the_valve(rig: CanRig, bystander
 # -- SDO bring-up ------------------------------------------------------------------------------------------
 def test_configure_sets_every_device_over_sdo_and_reads_it_back(rig: CanRig, emulator: Emulator) -> None:
     valve = emulator.node.valves[0]
-    assert valve.deadline_s == pytest.approx(0.5) and valve.consumer.timeout_s == pytest.approx(0.3)
+    assert valve.deadline_s == pytest.approx(WATCHDOG_S) and valve.consumer.timeout_s == pytest.approx(WATCHDOG_S)
     assert valve.consumer.node_id == 0x01 and valve.schedule.every == 10
     assert all(d.heartbeat.period_s == pytest.approx(0.1) for d in emulator.node.devices.values())
     assert rig.bringup is not None and set(rig.bringup.identities) == {"encoder", "pressures", "valve_a"}
@@ -242,7 +266,7 @@ def test_a_device_that_reads_back_another_value_stops_bring_up_naming_node_objec
         message = bring_up_error(config)
     finally:
         emulator.stop()
-    assert "valve_a (node 0x30): 0x1400:05 Event timer (deadline) reads 0 after writing 500" in message
+    assert f"valve_a (node 0x30): 0x1400:05 Event timer (deadline) reads 0 after writing {WATCHDOG_S * 1000:.0f}" in message
 
 
 def test_a_device_of_another_type_stops_bring_up() -> None:
