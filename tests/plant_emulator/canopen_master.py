@@ -107,8 +107,21 @@ def sync_answers(network: canopen.Network, seconds: float = 0.5) -> dict:
     time.sleep(seconds)
     network.sync.stop()
     elapsed = time.perf_counter() - started
-    time.sleep(0.05)
+    _until_quiet(counts, lock)
     return {"syncs_sent_about": round(elapsed / 0.001), **{f"tpdos_{r}": n for r, n in counts.items()}}
+
+
+def _until_quiet(counts: dict[str, int], lock: threading.Lock, timeout_s: float = 5.0) -> None:
+    """Until the last answers are in: no new TPDO for 0.1 s (a loaded machine delivers them late)."""
+    deadline = time.perf_counter() + timeout_s
+    last = None
+    while time.perf_counter() < deadline:
+        with lock:
+            now = dict(counts)
+        if now == last:
+            return
+        last = now
+        time.sleep(0.1)
 
 
 def deadline(network: canopen.Network, deadline_ms: int = 10) -> dict:

@@ -29,7 +29,7 @@ def dbc_map(message: str) -> list[list[int]]:
     return [[*SIGNAL_OBJECTS[message][s.name], s.length] for s in sorted(codec.signals, key=lambda s: s.start_bit)]
 
 
-def check_results(results: dict) -> None:
+def check_results(results: dict, served: int | None = None) -> None:
     """What every run of exercise() must show, in process or across processes."""
     protocol = CanProtocol(node_ids(load_config(CONFIG).can.nodes))
     for role, node_id in NODES.items():
@@ -55,8 +55,15 @@ def check_results(results: dict) -> None:
             assert node["rpdo_cob_id"] == protocol.frame_id["ValveA_Setpoint"]
     sync = results["sync"]
     # canopen's SYNC has no counter byte: answered all the same (the valve status on every 10th)
-    assert sync["tpdos_encoder"] >= 0.5 * sync["syncs_sent_about"]
-    assert sync["tpdos_pressures"] >= 0.5 * sync["syncs_sent_about"]
+    if served is None:
+        # across processes: most of the SYNCs sent are answered
+        assert sync["tpdos_encoder"] >= 0.5 * sync["syncs_sent_about"]
+        assert sync["tpdos_pressures"] >= 0.5 * sync["syncs_sent_about"]
+    else:
+        # in process the node shares one interpreter with the SYNC producer: after a pause it answers the
+        # newest SYNC only (by design), so how many it served depends on the machine's load; each served
+        # SYNC is one encoder and one pressures TPDO
+        assert served > 0 and sync["tpdos_encoder"] == sync["tpdos_pressures"] == served
     assert 0 < sync["tpdos_valve_a"] < sync["tpdos_encoder"]
     deadline = results["deadline"]
     assert deadline["status_while_running"] & 0x01 and not deadline["status_while_running"] & 0x04
@@ -91,5 +98,5 @@ def test_canopen_master_against_the_emulator_in_process(virtual_channel) -> None
         results = exercise(network, deadline_ms=2000)
     finally:
         network.disconnect()
-    check_results(results)
+    check_results(results, served=node.stats.syncs_served)
     assert node.stats.deadline_trips == 1
