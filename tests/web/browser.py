@@ -1,0 +1,36 @@
+"""Debian's Chromium driven by Playwright (its own browser download cannot work here), headless."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--enable-unsafe-swiftshader",  # WebGL2 on the CPU for Rerun's viewer (no GPU here)
+]
+WEB_ROOT = Path(__file__).resolve().parents[2] / "rig" / "service" / "web"
+SCREENSHOTS = Path(__file__).resolve().parents[2] / "build" / "web-screenshots"
+
+
+def unavailable_reason() -> str | None:
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "the python package playwright is not installed (pip install -e '.[dev]')"
+    if not Path(CHROMIUM).exists() and shutil.which("chromium") is None:
+        return "Debian's chromium is not installed (tools/install-system-deps)"
+    return None
+
+
+def colour_count(png: bytes) -> int:
+    """Distinct colours of a screenshot (a blank page has one or two)."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3)
+    return int(np.unique(pixels[:, 0].astype(np.uint32) << 16 | pixels[:, 1].astype(np.uint32) << 8 | pixels[:, 2]).size)
