@@ -100,3 +100,112 @@ def network_namespace(prefix: str = "hilrig") -> Iterator[NetNs]:
     finally:
         ns.stop_processes()
         subprocess.run(["ip", "netns", "delete", name], capture_output=True, timeout=30)
+
+
+CLONE_NEWNET = 0x40000000
+
+
+def _enter_namespace(name: str) -> None:
+    """Move the calling thread (only it) into the named namespace: sockets it makes from now on are there."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    fd = os.open(f"/var/run/netns/{name}", os.O_RDONLY)
+    try:
+        if libc.setns(fd, CLONE_NEWNET) != 0:
+            raise NetnsUnavailable(f"setns into {name}: {os.strerror(ctypes.get_errno())}")
+    finally:
+        os.close(fd)
+
+
+class PortForward:
+    """A TCP port inside a namespace, reachable at 127.0.0.1:`port` of the caller's namespace.
+
+    The namespace keeps its own loopback (a service inside it binds 127.0.0.1 there); a client outside
+    (a browser in the default namespace) connects here and each connection is relayed to
+    127.0.0.1:`target_port` in the namespace. The inner sockets are made by one thread that setns()
+    moved into the namespace; nothing else of the process changes namespace. Close to stop.
+    """
+
+    def __init__(self, ns: NetNs, target_port: int, host: str = "127.0.0.1") -> None:
+        import queue
+        import socket
+        import threading
+
+        self._socket, self._threading, self._queue = socket, threading, queue
+        self.target_port = target_port
+        self._listener = socket.create_server((host, 0))
+        self.port: int = self._listener.getsockname()[1]
+        self._requests: queue.Queue = queue.Queue()
+        self._closed = threading.Event()
+        self._open: set = set()
+        self._lock = threading.Lock()
+        ready: queue.Queue = queue.Queue()
+        threading.Thread(target=self._connector, args=(ns.name, ready), daemon=True, name="netns-connector").start()
+        error = ready.get(timeout=10)
+        if error is not None:
+            self._listener.close()
+            raise error
+        threading.Thread(target=self._accept, daemon=True, name="netns-accept").start()
+
+    def _connector(self, name: str, ready: Any) -> None:
+        try:
+            _enter_namespace(name)
+        except Exception as error:  # reported to the constructor
+            ready.put(error)
+            return
+        ready.put(None)
+        while not self._closed.is_set():
+            answer = self._requests.get()
+            if answer is None:
+                return
+            try:
+                answer.put(self._socket.create_connection(("127.0.0.1", self.target_port), timeout=10))
+            except OSError as error:
+                answer.put(error)
+
+    def _accept(self) -> None:
+        while not self._closed.is_set():
+            try:
+                outer, _ = self._listener.accept()
+            except OSError:
+                return
+            answer: Any = self._queue.Queue()
+            self._requests.put(answer)
+            inner = answer.get()
+            if isinstance(inner, OSError):
+                outer.close()
+                continue
+            inner.settimeout(None)
+            with self._lock:
+                self._open.update((outer, inner))
+            for src, dst in ((outer, inner), (inner, outer)):
+                self._threading.Thread(target=self._pump, args=(src, dst), daemon=True).start()
+
+    def _pump(self, src: Any, dst: Any) -> None:
+        try:
+            while chunk := src.recv(65536):
+                dst.sendall(chunk)
+        except OSError:
+            pass
+        finally:
+            for sock in (src, dst):
+                try:
+                    sock.shutdown(self._socket.SHUT_RDWR)
+                except OSError:
+                    pass
+
+    def close(self) -> None:
+        self._closed.set()
+        self._requests.put(None)
+        self._listener.close()
+        with self._lock:
+            for sock in self._open:
+                sock.close()
+            self._open.clear()
+
+    def __enter__(self) -> PortForward:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

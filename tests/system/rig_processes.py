@@ -57,6 +57,20 @@ def start_rig(ns: NetNs, log: Path, *args: str, config: Path = UDP_CONFIG) -> su
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
 
 
+def last_valve_setpoint(log: Path) -> tuple[int, float, float]:
+    """Control word, setpoint and send time (wall clock, s) of the last valve setpoint frame the rig sent."""
+    from drivers.protocol import CanProtocol
+    from logs.reader import read_run
+
+    protocol = CanProtocol()
+    setpoint_id = protocol.ids.valve_setpoint[0]
+    sent = [f for f in read_run(log).frames.to_can_frames() if f.arbitration_id == setpoint_id and not f.is_rx]
+    assert sent, "no valve setpoint in the log"
+    codec = protocol.codec_for_id(setpoint_id)
+    values = codec.decode(sent[-1].data)
+    return int(values[codec.index("ControlWord")]), float(values[codec.index("Setpoint")]), sent[-1].timestamp_s
+
+
 def wait_for_log_growth(log: Path, timeout_s: float = 30.0) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -21,6 +21,7 @@ from rig.simulate import simulate
 from tests.system.netns import NetNs
 from tests.system.rig_processes import (
     UDP_CONFIG,
+    last_valve_setpoint,
     overrides,
     run_rig,
     start_emulator,
@@ -131,16 +132,8 @@ def test_lockstep_run_matches_the_simulation(netns: NetNs, tmp_path: Path, sets:
 
 def last_valve_command(log: Path) -> tuple[int, float]:
     """Control word and setpoint of the last valve setpoint frame the rig sent."""
-    from drivers.protocol import CanProtocol
-
-    protocol = CanProtocol()
-    run = read_run(log)
-    setpoint_id = protocol.ids.valve_setpoint[0]
-    sent = [f for f in run.frames.to_can_frames() if f.arbitration_id == setpoint_id and not f.is_rx]
-    assert sent, "no valve setpoint in the log"
-    codec = protocol.codec_for_id(setpoint_id)
-    values = codec.decode(sent[-1].data)
-    return int(values[codec.index("ControlWord")]), float(values[codec.index("Setpoint")])
+    control, setpoint, _ = last_valve_setpoint(log)
+    return control, setpoint
 
 
 def test_emulator_killed_mid_run_trips_on_staleness_and_ends_safe(netns: NetNs, tmp_path: Path) -> None:

@@ -24,7 +24,7 @@ const FIELDS = {
   error: ["error", "error_m"],
   pressure_a: ["pressure_a", "pressure_a_pa"],
   pressure_b: ["pressure_b", "pressure_b_pa"],
-  command: ["command", "command_a_m", "spool_m", "sent_a_m"],
+  command: ["command", "command_m", "command_a_m", "spool_m", "sent_a_m"],
 };
 
 function pick(source, names) {
@@ -36,8 +36,13 @@ function pick(source, names) {
   return undefined;
 }
 
-// {t_s: [...], ...} or {cycles: [{t_s, ...}, ...]} or [{t_s, ...}] -> columns of equal length.
+// The service's {fields: [...], samples: [[...], ...]}, or {t_s: [...], ...}, or [{t_s, ...}, ...]
+// -> columns of equal length.
 export function batchColumns(batch) {
+  if (batch && Array.isArray(batch.fields) && Array.isArray(batch.samples)) {
+    const { fields, samples } = batch;
+    batch = samples.map((sample) => Object.fromEntries(fields.map((name, i) => [name, sample[i]])));
+  }
   const rows = Array.isArray(batch) ? batch : Array.isArray(batch.cycles) ? batch.cycles : null;
   const out = {};
   if (rows) {
@@ -60,8 +65,9 @@ function toNumber(value) {
 }
 
 export class LiveCharts {
-  constructor(root, { windowS = 10 } = {}) {
+  constructor(root, { windowS = 10, summaryId = "live-summary" } = {}) {
     this.root = root;
+    this.summaryId = summaryId;
     this.windowS = windowS;
     this.received = 0;
     this.columns = Object.fromEntries(Object.keys(FIELDS).map((k) => [k, []]));
@@ -137,7 +143,7 @@ export class LiveCharts {
     this.root.dataset.points = String(c.t_s.length);
     this.root.dataset.lastT = c.t_s.length ? String(c.t_s[c.t_s.length - 1]) : "";
     this.root.dataset.lastPosition = lastPosition === null ? "" : String(lastPosition);
-    const label = document.getElementById("live-summary");
+    const label = document.getElementById(this.summaryId);
     if (label) {
       label.textContent = lastPosition === null ? "no cycles yet"
         : `t = ${c.t_s[c.t_s.length - 1].toFixed(2)} s, position ${(lastPosition * 1e3).toFixed(2)} mm, ` +
@@ -147,8 +153,9 @@ export class LiveCharts {
 }
 
 // A static plot (job page, trends, calibration): x and named y series.
+// xSteps: x is a count (the n-th job): ticks on whole numbers only.
 export function linePlot(target, { title, xLabel, series, x, ys, width, height = 240, points = false, xTime = false,
-  hooks }) {
+  xSteps = false, legend = true, hooks }) {
   const div = document.createElement("div");
   div.className = "chart";
   target.append(div);
@@ -161,7 +168,9 @@ export function linePlot(target, { title, xLabel, series, x, ys, width, height =
       points: s.points || (points ? { show: true, size: 7, fill: palette[i % palette.length] } : { show: false }),
       dash: s.dash, paths: s.paths,
     }))],
-    axes: [{ label: xLabel }, {}],
+    axes: [xSteps ? { label: xLabel, incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000], values: (u, vs) => vs.map(String) }
+      : { label: xLabel }, {}],
+    legend: { show: legend, live: false },
     hooks,
   }, [x, ...ys], div);
 }

@@ -1,34 +1,37 @@
-// One job: its figures, cases, events, artifacts (fetched with the bearer header), report, config,
-// the commissioning question, and "review" in Rerun's web viewer.
+// One job: its figures, its plan's cases, trip and events, artifacts (fetched with the bearer header),
+// its report (the same figures as `rig test/commission --report`), config, the commissioning question,
+// and "review" of each recording in Rerun's web viewer.
 
 import { fetchBlob, get, post } from "./api.js";
 import { LiveCharts } from "./chart.js";
-import { figures, jobWhat } from "./jobs-common.js";
+import { figures, jobWhat, verdictOf } from "./jobs-common.js";
 import { el, fmtNumber, fmtTime, startPage, status } from "./layout.js";
 import { followJob, jobEnded } from "./live.js";
 
 const jobId = new URLSearchParams(location.search).get("id");
 let charts = null;
 let stopLive = null;
+let reportShown = false;
+let plots = null;
+let plotted = null;
+const liveEvents = [];
+
+function artifactPath(name) {
+  return `/api/jobs/${encodeURIComponent(jobId)}/artifacts/${name.split("/").map(encodeURIComponent).join("/")}`;
+}
 
 function fact(list, term, value) {
   if (value === undefined || value === null || value === "") return;
   list.append(el("dt", { text: term }), el("dd", { text: value }));
 }
 
-function artifactsOf(job) {
-  const items = job.artifacts || [];
-  return Array.isArray(items) ? items : Object.entries(items).map(([name, meta]) => ({ name, ...meta }));
-}
-
-function isRecording(name) {
-  return name.endsWith(".mcap");
+function mm(value) {
+  return typeof value === "number" ? fmtNumber(value * 1e3, 3) : "";
 }
 
 async function download(name) {
   try {
-    const blob = await fetchBlob(`/api/jobs/${encodeURIComponent(jobId)}/artifacts/${encodeURIComponent(name)}`);
-    const url = URL.createObjectURL(blob);
+    const url = URL.createObjectURL(await fetchBlob(artifactPath(name)));
     const a = el("a", { href: url, download: name.split("/").pop() });
     document.body.append(a);
     a.click();
@@ -39,14 +42,46 @@ async function download(name) {
   }
 }
 
-async function showReport(name) {
+// The report's HTML with its images fetched as artifacts too (they need the header as well).
+async function showReport(name, names) {
+  reportShown = true;
   try {
-    const blob = await fetchBlob(`/api/jobs/${encodeURIComponent(jobId)}/artifacts/${encodeURIComponent(name)}`);
-    document.getElementById("report").srcdoc = await blob.text();
+    const html = await (await fetchBlob(artifactPath(name))).text();
+    const doc = new DOMParser().parseFromString(html, "text/html");
+    const folder = name.includes("/") ? name.slice(0, name.lastIndexOf("/") + 1) : "";
+    await Promise.all([...doc.querySelectorAll("img[src]")].map(async (img) => {
+      const src = img.getAttribute("src");
+      if (/^[a-z]+:/i.test(src)) return;
+      const target = new URL(src, `http://x/${folder}`).pathname.slice(1);
+      if (!names.has(target)) return;
+      img.src = URL.createObjectURL(await fetchBlob(artifactPath(target)));
+    }));
+    for (const a of doc.querySelectorAll("a[href]")) if (!/^(#|[a-z]+:)/i.test(a.getAttribute("href"))) a.removeAttribute("href");
+    document.getElementById("report").srcdoc = `<!doctype html>${doc.documentElement.outerHTML}`;
     document.getElementById("report-section").hidden = false;
   } catch (error) {
     status(`report: ${error.message}`, "error");
   }
+}
+
+// The recording's cycles (decimated by the service) in the live view's charts, whole.
+async function plot(name) {
+  plotted = name;
+  const section = document.getElementById("plots-section");
+  section.hidden = false;
+  plots = plots || new LiveCharts(document.getElementById("plots"), { windowS: Infinity, summaryId: "plots-summary" });
+  try {
+    const series = await get(`/api/jobs/${encodeURIComponent(jobId)}/series/${name.split("/").map(encodeURIComponent).join("/")}`);
+    plots.clear();
+    plots.push(series);
+  } catch (error) {
+    document.getElementById("plots-summary").textContent = `${name}: ${error.message}`;
+  }
+}
+
+function eventItem(e) {
+  return el("li", { "data-level": e.level || "" },
+    `${typeof e.t_s === "number" ? `t = ${e.t_s.toFixed(3)} s ` : ""}${e.kind || e.level || ""}: ${e.message ?? ""}`);
 }
 
 function render(job) {
@@ -55,41 +90,52 @@ function render(job) {
   const list = document.getElementById("summary");
   list.replaceChildren();
   fact(list, "state", job.state);
+  fact(list, "verdict", verdictOf(job));
+  fact(list, "trip", job.trip);
   fact(list, "reason", job.reason);
-  fact(list, "verdict", job.verdict ?? figures(job).verdict);
   fact(list, "exit code", job.exit_code);
-  fact(list, "submitted by", job.submitted_by || job.who);
-  fact(list, "submitted", fmtTime(job.submitted_at || job.created_at));
+  fact(list, "queue position", job.queue_position);
+  fact(list, "submitted by", job.owner);
+  fact(list, "submitted", fmtTime(job.submitted_at));
   fact(list, "started", fmtTime(job.started_at));
-  fact(list, "ended", fmtTime(job.ended_at || job.finished_at));
+  fact(list, "ended", fmtTime(job.ended_at));
+  fact(list, "config", job.config);
+  fact(list, "overrides", (job.request && job.request.set || []).join(", "));
   fact(list, "software", job.version);
-  const f = figures(job);
-  document.querySelector("#figures tbody").replaceChildren(...Object.entries(f)
-    .filter(([, v]) => typeof v !== "object" || v === null)
-    .map(([k, v]) => el("tr", {}, el("th", { scope: "row", text: k }), el("td", { text: typeof v === "number" ? fmtNumber(v, 5) : String(v) }))));
-  const cases = job.cases || job.verdicts || [];
-  const caseRows = (Array.isArray(cases) ? cases : Object.entries(cases).map(([name, v]) => ({ name, ...(typeof v === "object" ? v : { verdict: v }) })))
-    .map((c) => el("tr", { "data-verdict": c.verdict }, el("th", { scope: "row", text: c.name || c.case }),
-      el("td", { text: c.verdict ?? (c.passed ? "pass" : "fail") }), el("td", { text: c.reason || c.message || "" })));
-  document.getElementById("cases-section").hidden = caseRows.length === 0;
-  document.querySelector("#cases tbody").replaceChildren(...caseRows);
-  const events = [...(job.trips || []), ...(job.events || [])];
-  document.getElementById("events").replaceChildren(...events.map((e) => el("li", { "data-level": e.level || "" },
-    typeof e === "string" ? e : `${e.t_s !== undefined ? `t = ${Number(e.t_s).toFixed(3)} s ` : ""}${e.kind || e.level || ""}: ${e.message ?? ""}`)));
-  const artifacts = artifactsOf(job);
+  document.querySelector("#figures tbody").replaceChildren(...Object.entries(figures(job))
+    .filter(([, v]) => v !== null && typeof v !== "object")
+    .map(([k, v]) => el("tr", {}, el("th", { scope: "row", text: k }),
+      el("td", { text: typeof v === "number" ? fmtNumber(v, 5) : String(v) }))));
+  const cases = Array.isArray(job.verdicts) ? job.verdicts : [];
+  document.getElementById("cases-section").hidden = cases.length === 0;
+  document.querySelector("#cases tbody").replaceChildren(...cases.map((c) => el("tr", { "data-verdict": c.verdict },
+    el("th", { scope: "row", text: c.case }), el("td", { text: c.verdict }),
+    el("td", { text: mm(c.figures && c.figures.max_abs_error_m) }), el("td", { text: mm(c.figures && c.figures.rms_error_m) }),
+    el("td", { text: c.trip || c.error || (c.skipped ? `skipped: ${c.skipped}` : "") }))));
+  const events = [...(job.trip ? [{ level: "error", kind: "trip", message: job.trip }] : []), ...liveEvents];
+  document.getElementById("events").replaceChildren(...events.map(eventItem));
+  const artifacts = job.artifacts || [];
+  const names = new Set(artifacts.map((a) => a.name));
   document.getElementById("artifacts").replaceChildren(...artifacts.map((a) => el("li", {},
     el("button", { type: "button", class: "link", onclick: () => download(a.name), text: `Download ${a.name}` }),
-    a.size !== undefined ? ` (${fmtNumber(a.size / 1024, 3)} KiB)` : "")));
-  const recording = artifacts.find((a) => isRecording(a.name));
-  const review = document.getElementById("review-link");
-  review.hidden = !recording;
-  if (recording) review.href = `/review.html?id=${encodeURIComponent(job.id)}&name=${encodeURIComponent(recording.name)}`;
-  const report = artifacts.find((a) => a.name.endsWith(".html"));
-  if (report && document.getElementById("report-section").hidden) showReport(report.name);
-  document.getElementById("config").textContent = job.config_yaml || job.config_text || (typeof job.config === "string" ? job.config : JSON.stringify(job.config ?? {}, null, 2));
-  const question = job.question || job.prompt;
-  document.getElementById("question").hidden = !(question && job.state === "awaiting_confirmation");
-  document.getElementById("question-text").textContent = question || "";
+    ` (${fmtNumber(a.size / 1024, 3)} KiB)`)));
+  document.getElementById("review-links").replaceChildren(...artifacts.filter((a) => a.name.endsWith(".mcap")).map((a) =>
+    el("li", {}, el("a", { class: "button review", href: `/review.html?id=${encodeURIComponent(job.id)}&name=${encodeURIComponent(a.name)}`,
+      text: `Review ${a.name} in Rerun's web viewer` }))));
+  const recordings = artifacts.filter((a) => a.name.endsWith(".mcap")).map((a) => a.name);
+  const select = document.getElementById("plots-recording");
+  if (recordings.length && select.options.length !== recordings.length) {
+    select.replaceChildren(...recordings.map((n) => el("option", { value: n, text: n })));
+  }
+  if (recordings.length && jobEnded(job.state) && plotted === null) plot(recordings[0]);
+  const report = artifacts.find((a) => /(^|\/)report\/index\.html$/.test(a.name));
+  if (report && !reportShown) showReport(report.name, names);
+  document.getElementById("config").textContent = job.config_yaml || "";
+  document.getElementById("plan").textContent = job.plan_yaml || "";
+  document.getElementById("plan").hidden = document.getElementById("plan-title").hidden = !job.plan_yaml;
+  const waiting = job.state === "awaiting_confirmation" && job.question;
+  document.getElementById("question").hidden = !waiting;
+  document.getElementById("question-text").textContent = waiting ? job.question : "";
   document.getElementById("cancel").hidden = jobEnded(job.state);
   if (!jobEnded(job.state) && job.state !== "queued" && !stopLive) live();
 }
@@ -99,7 +145,7 @@ function live() {
   charts = charts || new LiveCharts(document.getElementById("live-chart"));
   stopLive = followJob(jobId, {
     onState: () => load(),
-    onEvent: () => load(),
+    onEvent: (event) => { liveEvents.push(event); document.getElementById("events").append(eventItem(event)); },
     onCycles: (batch) => charts.push(batch),
     onClose: () => { stopLive = null; load(); },
   });
@@ -128,6 +174,8 @@ startPage("jobs", () => {
   const cancel = () => act("cancel", () => post(`/api/jobs/${encodeURIComponent(jobId)}/cancel`));
   document.getElementById("cancel").addEventListener("click", cancel);
   document.getElementById("question-cancel").addEventListener("click", cancel);
-  document.getElementById("confirm").addEventListener("click", () => act("confirm", () => post(`/api/jobs/${encodeURIComponent(jobId)}/confirm`)));
+  document.getElementById("plots-recording").addEventListener("change", (event) => plot(event.target.value));
+  document.getElementById("confirm").addEventListener("click", () =>
+    act("confirm", () => post(`/api/jobs/${encodeURIComponent(jobId)}/confirm`, { answer: "yes" })));
   load();
 });

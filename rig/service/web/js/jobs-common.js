@@ -1,4 +1,4 @@
-// How a job is named and linked on every page.
+// How a job (the API's job JSON) is named, linked and summed up on every page.
 
 import { el } from "./layout.js";
 
@@ -10,16 +10,47 @@ export function jobLink(job) {
   return el("a", { href: jobHref(job), text: `#${job.id}` });
 }
 
+export function basename(path) {
+  return String(path || "").split("/").pop();
+}
+
+// What the job runs beyond its kind: the plan and target, the commissioning step, the overrides.
 export function jobWhat(job) {
-  const spec = job.spec || job.request || job;
-  const parts = [spec.config, spec.plan, spec.step, spec.target && `target ${spec.target}`];
-  return parts.filter(Boolean).map((p) => String(p).split("/").pop()).join(" ");
+  const request = job.request || {};
+  const parts = [request.plan && basename(request.plan), request.plan_name, request.target && `on ${request.target}`,
+    request.step && `step ${request.step}`, request.sim && "(model)", request.duration_s && `${request.duration_s} s`];
+  return parts.filter(Boolean).join(" ");
 }
 
 export function figures(job) {
-  return job.figures || job.summary || {};
+  return job.summary && typeof job.summary === "object" ? job.summary : {};
+}
+
+// The controller: a controller.name override, else the config's (as the job record's YAML says it).
+export function controllerOf(job) {
+  const set = (job.request && job.request.set) || [];
+  const override = set.find((item) => item.startsWith("controller.name="));
+  if (override) return override.split("=")[1];
+  const match = /^controller:\s*\n(?:[ \t]+.*\n)*?[ \t]+name:\s*(\S+)/m.exec(job.config_yaml || "");
+  return match ? match[1] : "";
+}
+
+// pass / fail per the job's end: a plan's counts, a run's trip, or the state it ended in.
+export function verdictOf(job) {
+  const f = figures(job);
+  if (job.kind === "test" && typeof f.tests === "number") {
+    const bad = (f.failed || 0) + (f.errors || 0);
+    return bad ? `${bad} of ${f.tests} failed` : `${f.tests - (f.skipped || 0)} of ${f.tests} passed`;
+  }
+  if (job.trip) return "tripped";
+  return { succeeded: "pass", failed: "fail", error: "error" }[job.state] || "";
+}
+
+export function tripCount(job) {
+  if (Array.isArray(job.verdicts)) return job.verdicts.filter((v) => v.trip).length;
+  return job.trip ? 1 : 0;
 }
 
 export function jobsOf(page) {
-  return Array.isArray(page) ? page : page.jobs || page.items || [];
+  return Array.isArray(page) ? page : page.jobs || [];
 }

@@ -1,7 +1,7 @@
 // The history: filtered and paged by the server (GET /api/jobs, newest first, cursor paging).
 
 import { get, query } from "./api.js";
-import { figures, jobLink, jobsOf } from "./jobs-common.js";
+import { basename, controllerOf, figures, jobLink, jobsOf, tripCount, verdictOf } from "./jobs-common.js";
 import { el, fmtNumber, fmtTime, startPage, status } from "./layout.js";
 
 let cursors = [];
@@ -22,17 +22,12 @@ function mm(value) {
 
 export function row(job) {
   const f = figures(job);
-  const spec = job.spec || job;
-  const trips = job.trips ?? f.trips ?? [];
   return el("tr", { "data-job-id": job.id },
-    el("td", {}, jobLink(job)), el("td", { text: job.kind }),
-    el("td", { text: String(spec.config || spec.plan || "").split("/").pop() }),
-    el("td", { text: job.controller || f.controller || spec.controller || "" }),
-    el("td", { text: job.state }), el("td", { text: job.verdict ?? f.verdict ?? "" }),
+    el("td", {}, jobLink(job)), el("td", { text: job.kind }), el("td", { text: basename(job.config) }),
+    el("td", { text: controllerOf(job) }), el("td", { text: job.state }), el("td", { text: verdictOf(job) }),
     el("td", { text: mm(f.max_abs_error_m) }), el("td", { text: mm(f.rms_error_m) }),
-    el("td", { text: Array.isArray(trips) ? trips.length : trips }),
-    el("td", { text: job.submitted_by || job.who || "" }),
-    el("td", { text: fmtTime(job.submitted_at || job.created_at) }));
+    el("td", { text: tripCount(job) }), el("td", { text: job.owner || "" }),
+    el("td", { text: fmtTime(job.submitted_at) }));
 }
 
 async function load(cursor) {
@@ -42,7 +37,7 @@ async function load(cursor) {
     const page = await get(`/api/jobs${query(params)}`);
     const jobs = jobsOf(page);
     document.querySelector("#jobs tbody").replaceChildren(...jobs.map(row));
-    const next = page.next_cursor ?? page.cursor ?? null;
+    const next = page.next_cursor ?? null;
     const button = document.getElementById("next-page");
     button.disabled = !next;
     button.dataset.cursor = next || "";

@@ -130,7 +130,9 @@ export async function startPage(current, init) {
   document.getElementById("top").append(header(current));
   document.addEventListener("keydown", onKey);
   const main = document.getElementById("main");
+  let signedIn = false;
   const run = (session) => {
+    signedIn = true;
     document.getElementById("signin")?.remove();
     main.hidden = false;
     document.getElementById("who").textContent = `${session.name} (${session.role})`;
@@ -141,12 +143,16 @@ export async function startPage(current, init) {
     init(session);
   };
   const ask = (message) => {
+    signedIn = false;
     main.hidden = true;
     document.getElementById("signin")?.remove();
     main.before(signInForm(run, message));
     document.getElementById("token-input").focus();
   };
-  document.addEventListener("rig:unauthorized", () => { setToken(null); ask("Signed out: the token was refused."); });
+  // a token revoked while the page is open: back to the sign-in form (the form itself says why it refused)
+  document.addEventListener("rig:unauthorized", () => {
+    if (signedIn) { setToken(null); ask("Signed out: the token was refused (revoked?)."); }
+  });
   if (!token()) return ask();
   try {
     run(await whoAmI());

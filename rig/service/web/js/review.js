@@ -38,6 +38,7 @@ startPage("jobs", async () => {
     window.rigViewer = { handle, bytes: bytes.length };
     document.body.dataset.viewer = "loaded";
     status(`job ${jobId}: ${name} (${(bytes.length / 1024).toFixed(0)} KiB recording)`);
+    document.getElementById("status").classList.add("visually-hidden");   // the viewer's own bar is there
     setInterval(() => {
       if (handle.has_panicked()) status(`the viewer crashed: ${handle.panic_message()}`, "error");
     }, 2000);

@@ -11,20 +11,18 @@ const POLL_MS = 1000;
 const KINDS = [
   ["run", "run (moves the rig)", "operator"],
   ["test", "test plan", "submitter"],
-  ["commission", "commission (moves the rig)", "operator"],
+  ["commission", "commission", "submitter"],
   ["simulate", "simulate", "submitter"],
 ];
-const STEPS = ["all", "bus", "sensors", "valve", "encoder", "identify"];
 
 let session = null;
 let charts = null;
 let following = null; // {id, stop}
 let rig = {};
 
+// The rig's job, else the one running beside it (a simulation, a commissioning step on the model).
 function currentJobId(state) {
-  const job = state.job ?? state.current_job;
-  if (job && typeof job === "object") return job.id;
-  return job ?? state.job_id ?? state.current_job_id ?? null;
+  return state.job ?? state.side_job ?? null;
 }
 
 function renderState(state) {
@@ -32,7 +30,7 @@ function renderState(state) {
   const badge = document.getElementById("rig-state");
   badge.textContent = state.state;
   badge.dataset.state = state.state;
-  document.getElementById("rig-reason").textContent = state.reason || state.fault || "";
+  document.getElementById("rig-reason").textContent = state.fault || (state.health && !state.health.ok ? state.health.line : "") || "";
   const lease = state.lease;
   const holder = lease && (lease.holder || lease.name || lease.token_name);
   document.getElementById("rig-lease").textContent = holder
@@ -102,8 +100,8 @@ async function poll() {
     const page = await get(`/api/jobs${query({ state: "queued", limit: 50 })}`);
     const rows = (page.jobs || page.items || []).map((job) => el("tr", {},
       el("td", {}, jobLink(job)), el("td", { text: job.kind }), el("td", { text: jobWhat(job) }),
-      el("td", { text: job.priority ?? 0 }), el("td", { text: job.submitted_by || job.who || "" }),
-      el("td", { text: fmtTime(job.submitted_at || job.created_at) })));
+      el("td", { text: job.priority ?? 0 }), el("td", { text: job.owner || "" }),
+      el("td", { text: fmtTime(job.submitted_at) })));
     document.querySelector("#queue tbody").replaceChildren(...rows);
   } catch (error) {
     status(`queue: ${error.message}`, "error");
@@ -130,47 +128,59 @@ function showKindFields() {
   for (const span of document.querySelectorAll("#start-form [data-for]")) {
     const on = span.dataset.for.split(" ").includes(kind);
     span.hidden = !on;
-    for (const input of span.querySelectorAll("select, input")) input.disabled = !on;
+    for (const input of span.querySelectorAll("select, input")) {
+      input.disabled = !on || (input.id === "start-sim" && !allows(session.role, "operator"));
+    }
   }
 }
 
-function parseOverrides(text) {
-  const overrides = {};
-  for (const line of text.split("\n").map((l) => l.trim()).filter(Boolean)) {
-    const at = line.indexOf("=");
-    if (at < 1) throw new Error(`override "${line}" is not KEY=VALUE`);
-    overrides[line.slice(0, at).trim()] = line.slice(at + 1).trim();
-  }
-  return overrides;
+export function overrideLines(text) {
+  const lines = text.split("\n").map((l) => l.trim()).filter(Boolean);
+  for (const line of lines) if (line.indexOf("=") < 1) throw new Error(`override "${line}" is not KEY=VALUE`);
+  return lines;
 }
 
+// The form as the API's JobRequest: {kind, priority, set, ...the kind's own fields}.
 export function startBody(form) {
   const data = new FormData(form);
   const kind = data.get("kind");
-  const body = { kind, priority: Number(data.get("priority") || 0) };
-  for (const key of ["config", "plan", "target", "step"]) if (data.get(key)) body[key] = data.get(key);
-  if (data.get("duration_s")) body.duration_s = Number(data.get("duration_s"));
-  const overrides = parseOverrides(String(data.get("overrides") || ""));
-  if (Object.keys(overrides).length) body.overrides = overrides;
+  const body = { kind, priority: Number(data.get("priority") || 0), set: overrideLines(String(data.get("set") || "")) };
+  if (kind === "run") {
+    if (data.get("duration_s")) body.duration_s = Number(data.get("duration_s"));
+    if (data.get("no_approach")) body.no_approach = true;
+  } else if (kind === "test") {
+    body.plan = data.get("plan");
+    body.target = data.get("target");
+  } else if (kind === "commission") {
+    body.step = data.get("step");
+    body.sim = Boolean(data.get("sim")) || !allows(session.role, "operator");
+  }
   return body;
 }
 
 async function setUpForm() {
   const kinds = KINDS.filter(([, , needs]) => allows(session.role, needs));
   fillSelect(document.getElementById("start-kind"), kinds.map(([k, label]) => [k, label]));
-  let known = {};
+  let choices = {};
   try {
-    known = await get("/api/catalogue");
-  } catch {
-    known = rig;
+    choices = await get("/api/choices");
+  } catch (error) {
+    status(`the service's plans and steps: ${error.message}`, "error");
   }
-  fillSelect(document.getElementById("start-config"), known.configs || []);
-  fillSelect(document.getElementById("start-plan"), known.plans || []);
-  const targets = allows(session.role, "operator") ? ["emulator", "sim", "rig"] : ["emulator", "sim"];
-  fillSelect(document.getElementById("start-target"), targets);
-  fillSelect(document.getElementById("start-step"), known.steps || STEPS);
+  document.getElementById("start-config").textContent = choices.config || rig.config || "the service's rig";
+  fillSelect(document.getElementById("start-plan"), choices.plans || []);
+  const operator = allows(session.role, "operator");
+  fillSelect(document.getElementById("start-target"), operator ? ["emulator", "sim", "rig"] : ["emulator", "sim"]);
+  fillSelect(document.getElementById("start-step"), [...(choices.steps || []), "all"]);
+  const sim = document.getElementById("start-sim");
+  if (!operator) { sim.checked = true; sim.disabled = true; }
   document.getElementById("start-kind").addEventListener("change", showKindFields);
   showKindFields();
+  document.getElementById("start-submit").disabled = false;   // set up: the form may be sent now
+}
+
+// Attached before anything is awaited: a click meanwhile must never submit the form natively.
+function wireForm() {
   const form = document.getElementById("start-form");
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
@@ -197,13 +207,14 @@ function wire() {
   document.getElementById("cancel-job").addEventListener("click", cancel);
   document.getElementById("question-cancel").addEventListener("click", cancel);
   document.getElementById("confirm").addEventListener("click", () =>
-    act("confirm", () => post(`/api/jobs/${encodeURIComponent(currentJobId(rig))}/confirm`)));
+    act("confirm", () => post(`/api/jobs/${encodeURIComponent(currentJobId(rig))}/confirm`, { answer: "yes" })));
   document.addEventListener("rig:estop", () => poll());
 }
 
 startPage("rig", async (who) => {
   session = who;
   charts = new LiveCharts(document.getElementById("live-chart"));
+  wireForm();
   wire();
   await poll();
   if (allows(who.role, "submitter")) await setUpForm();

@@ -18,9 +18,8 @@ export function band(values) {
 }
 
 function pointsOf(answer) {
-  const items = Array.isArray(answer) ? answer : answer.points || answer.figures || answer.items || [];
-  return items.map((p) => ({ job: p.job_id ?? p.id, when: p.at || p.ended_at || p.submitted_at || p.when,
-    value: Number(p.value) })).filter((p) => Number.isFinite(p.value));
+  return (answer.points || []).map((p) => ({ job: p.job, when: p.at, value: Number(p.value) }))
+    .filter((p) => Number.isFinite(p.value));
 }
 
 async function show() {
@@ -42,7 +41,7 @@ async function show() {
   const flat = (v) => values.map(() => v);
   if (points.length) {
     linePlot(plot, {
-      title: `${params.key} [${unit}] per job`, xLabel: "job (oldest first)",
+      title: `${params.key} [${unit}] per job`, xLabel: "job (oldest first)", xSteps: true,
       x, ys: [values, outside.map((o, i) => (o ? values[i] : null)), flat(b ? b.low : null), flat(b ? b.high : null)],
       series: [
         { label: params.key, points: { show: true, size: 6 }, width: 1 },
