@@ -1,15 +1,16 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 
 import pytest
 
 from tests.system.netns import NetNs, NetnsUnavailable, network_namespace, unavailable_reason
 
 
-@pytest.fixture
-def netns() -> Iterator[NetNs]:
-    """A private network namespace (udp_multicast stays inside it); skipped where it cannot be made."""
+@contextmanager
+def namespace_or_skip() -> Iterator[NetNs]:
+    """A private network namespace (udp_multicast stays inside it); the test is skipped where it cannot be made."""
     reason = unavailable_reason()
     if reason:
         pytest.skip(reason)
@@ -22,3 +23,9 @@ def netns() -> Iterator[NetNs]:
         yield ns
     finally:
         context.__exit__(None, None, None)
+
+
+@pytest.fixture
+def netns() -> Iterator[NetNs]:
+    with namespace_or_skip() as ns:
+        yield ns

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from logs.reader import read_run
-from rig.netns import NetnsUnavailable, network_namespace, unavailable_reason
+from tests.system.conftest import namespace_or_skip
 from tests.system.rig_processes import last_valve_setpoint
 from tests.web.browser import SCREENSHOTS, colour_count, tab_reaches_every_control, unlabelled_controls
 from tests.web.served_rig import ServedRig, start_served_rig
@@ -33,23 +33,12 @@ MIN_COLOURS = 200
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory) -> Iterator[ServedRig]:
-    reason = unavailable_reason()
-    if reason:
-        pytest.skip(reason)
-    data = tmp_path_factory.mktemp("served")
-    try:
-        context = network_namespace()
-        ns = context.__enter__()
-    except NetnsUnavailable as error:
-        pytest.skip(str(error))
-    try:
-        rig = start_served_rig(ns, data)
+    with namespace_or_skip() as ns:
+        rig = start_served_rig(ns, tmp_path_factory.mktemp("served"))
         try:
             yield rig
         finally:
             rig.forward.close()
-    finally:
-        context.__exit__(None, None, None)
 
 
 def sign_in(browser, served: ServedRig, role: str, path: str = "/", viewport: dict | None = None):
