@@ -29,6 +29,7 @@ from rig.config import ConfigError
 from rig.service import auth
 from rig.service.jobs import JobRequest, moves_rig, prepare
 from rig.service.live import LiveHub
+from rig.service.pages_api import add_page_routes
 from rig.service.scheduler import ACTIVE, FINAL, Scheduler, Settings
 from rig.service.store import Artifact, Audit, Figure, Job, Token, open_store, utcnow
 
@@ -83,6 +84,7 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
     _audit_middleware(app, sessions)
     _error_handlers(app)
     _routes(app, settings, sessions, scheduler, hub, version)
+    add_page_routes(app, settings, sessions, _caller_dependency(sessions))   # before the mount that would shadow them
     if WEB.is_dir():
         app.mount("/", StaticFiles(directory=WEB, html=True), name="web")
     return app
