@@ -107,6 +107,7 @@ export class LiveCharts {
   clear() {
     for (const key of Object.keys(this.columns)) this.columns[key] = [];
     this.received = 0;
+    this.root.dataset.received = "0";
     this.schedule();
   }
 
@@ -116,6 +117,7 @@ export class LiveCharts {
     if (!n) return;
     for (const key of Object.keys(this.columns)) this.columns[key].push(...add[key]);
     this.received += n;
+    this.root.dataset.received = String(this.received);   // counted as it arrives, drawn or not (a hidden tab)
     const last = this.columns.t_s[this.columns.t_s.length - 1];
     let drop = 0;
     while (drop < this.columns.t_s.length && this.columns.t_s[drop] < last - this.windowS) drop++;
@@ -139,7 +141,8 @@ export class LiveCharts {
     this.command.setData([c.t_s, c.command]);
     // for people with a screen reader and for the browser tests: what the chart holds
     const lastPosition = c.position.length ? c.position[c.position.length - 1] : null;
-    this.root.dataset.received = String(this.received);
+    this.frames = (this.frames || 0) + 1;
+    this.root.dataset.frames = String(this.frames);
     this.root.dataset.points = String(c.t_s.length);
     this.root.dataset.lastT = c.t_s.length ? String(c.t_s[c.t_s.length - 1]) : "";
     this.root.dataset.lastPosition = lastPosition === null ? "" : String(lastPosition);
