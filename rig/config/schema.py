@@ -138,6 +138,14 @@ class Faults(_Section):
     stuck_valve_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
     heartbeat_silence_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
     reversed_valve: bool = False                   # valve wired the other way round (A and B swapped)
+    # A device goes bus-off (sends and hears nothing), and is back after bus_off_for_s of wall time
+    # (null: never) with its boot-up message, pre-operational (plant_emulator/faults.py).
+    bus_off_after_s: float | None = Field(None, ge=0, le=MAX_RUN_S)
+    bus_off_for_s: float | None = Field(None, ge=0, le=3600.0)
+    bus_off_device: Literal["encoder", "pressures", "valve_a", "valve_b"] = "encoder"
+    # A node floods this id (0x002..0x07F: outranks every frame of ours) from the rig's arming on.
+    babbling_id: int | None = Field(None, ge=0x002, le=0x07F)
+    babbling_rate_hz: float = Field(1000.0, gt=0, le=20_000.0)
     seed: int = Field(0, ge=0, le=2**32 - 1)       # the drop and extra-noise draws (reproducible runs)
 
 
@@ -358,6 +366,9 @@ class Safety(_Section):
     pressure_range_pa: tuple[PressureBound, PressureBound] = (0.3e5, 8.0e5)
     # The rig's consumer time for every device's heartbeat.
     heartbeat_timeout_s: float = safety_limit(0.3, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S, ordinary_le=1.0)
+    # Trip when the bus carries more than this fraction of its bit rate over 0.1 s (a babbling node;
+    # the rig's own frames are 40-51 % at 1 kHz); null: never.
+    max_bus_load: float | None = Field(0.8, gt=0, le=1.0)
     # Safety keys allowed past their ordinary bound (never past the hard one); each run logs them.
     widen: list[str] = Field(default_factory=list, max_length=20)
 
@@ -403,6 +414,8 @@ class Can(_Section):
     nodes: Nodes = Nodes()
     # The rig's heartbeat and the devices' (emulator): CANopen's 16-bit milliseconds.
     heartbeat_period_s: float = Field(0.1, ge=CAN_TIME_MIN_S, le=CAN_TIME_MAX_S)
+    # Before its first frame the rig listens this long for another master (null: two heartbeat periods; 0: not).
+    master_listen_s: float | None = Field(None, ge=0, le=10.0)
 
     @model_validator(mode="after")
     def _extra_values(self) -> Can:
@@ -414,7 +427,7 @@ class Can(_Section):
         return self
 
     def bus_kwargs(self) -> dict[str, Any]:
-        kwargs = {k: v for k, v in self.model_dump().items() if k not in ("nodes", "heartbeat_period_s")}
+        kwargs = {k: v for k, v in self.model_dump().items() if k not in ("nodes", "heartbeat_period_s", "master_listen_s")}
         return {k: v for k, v in kwargs.items() if v is not None}
 
 
