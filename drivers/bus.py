@@ -51,10 +51,14 @@ def _open_error_line(kwargs: Mapping[str, Any], error: BaseException) -> str:
     return f"cannot open CAN bus interface={interface!r} channel={channel!r}: {reason}"
 
 
-def accept_only(bus: can.BusABC, ids: Iterable[int]) -> None:
-    """Receive only these standard ids: python-can's can_filters, kernel filters on SocketCAN
-    (foreign traffic never reaches the process), checked before decoding elsewhere."""
-    bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(set(ids))])
+def accept_only(bus: can.BusABC, ids: Iterable[int], masked: Iterable[tuple[int, int]] = ()) -> None:
+    """Receive only these standard ids (and the (can_id, can_mask) groups in `masked`): python-can's
+    can_filters, kernel filters on SocketCAN (foreign traffic never reaches the process), checked
+    before decoding elsewhere."""
+    filters: list[can.typechecking.CanFilter] = [{"can_id": i, "can_mask": 0x7FF, "extended": False}
+                                                 for i in sorted(set(ids))]
+    filters += [{"can_id": i, "can_mask": mask, "extended": False} for i, mask in masked]
+    bus.set_filters(filters)
 
 
 class BusPort:
@@ -68,12 +72,12 @@ class BusPort:
     """
 
     def __init__(self, bus: can.BusABC, own_ids: Iterable[int] = (), health: BusHealth | None = None,
-                 accept_ids: Iterable[int] | None = None) -> None:
+                 accept_ids: Iterable[int] | None = None, accept_masked: Iterable[tuple[int, int]] = ()) -> None:
         self.bus = bus
         self.own_ids = frozenset(own_ids)
         self.health = health if health is not None else BusHealth()
         if accept_ids is not None:
-            accept_only(bus, accept_ids)
+            accept_only(bus, accept_ids, accept_masked)
 
     def send(self, msg: can.Message) -> bool:
         try:

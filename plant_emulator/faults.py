@@ -2,7 +2,7 @@
 
 No bus and no physics here: the node asks this object whether to drop a frame,
 how long to hold it back, how much extra noise to add, and which timed faults
-(stuck encoder, stuck valve, heartbeat silence) are due. Every random draw
+(stuck encoder, stuck valve, heartbeat silence, bus-off) are due and how much babble. Every random draw
 comes from one seeded generator, so a faulty run repeats exactly.
 """
 
@@ -12,6 +12,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+BUS_OFF_DEVICES = ("encoder", "pressures", "valve_a", "valve_b")
+BABBLING_IDS = (0x002, 0x07F)      # above NMT (0x000) and the e-stop (0x001), below SYNC (0x080)
+MAX_BABBLING_RATE_HZ = 20_000.0    # more than a 1 Mbit/s bus carries (~7,400 eight-byte frames a second)
+BABBLE_BURST_S = 0.01              # real time, after a stall: at most this much of the babble at once, the rest is lost
 
 
 @dataclass(frozen=True, slots=True)
@@ -28,6 +33,16 @@ class FaultParams:
     heartbeat_silence_after_s: the devices stop sending heartbeats (PDOs go on).
     reversed_valve: the valve is wired the other way round (A and B swapped): the
         spool moves opposite to every setpoint (a commissioning error to catch).
+    bus_off_after_s: the device `bus_off_device` goes bus-off: it sends nothing on any of its
+        ids (TPDO, heartbeat, EMCY, SDO answers) and hears nothing (SYNC, NMT, setpoints, SDO).
+    bus_off_for_s: wall seconds until it is back (None: never), the way CiA 301 has a node
+        return: a reset of communication, its boot-up message (heartbeat state 0x00), then
+        pre-operational until an NMT start. Wall time: a controller's recovery does not wait for
+        SYNCs, and in lockstep the rig stops sending them once it trips.
+    bus_off_device: which device goes bus-off (encoder, pressures, valve_a, valve_b).
+    babbling_id: from the model's start a node floods this id (0x002..0x07F: above NMT and the
+        e-stop, below SYNC, so it outranks every frame of the protocol on a real bus), at
+    babbling_rate_hz frames per second of model time (in lockstep so many per SYNC period).
     """
 
     drop_rate: float = 0.0
@@ -39,6 +54,11 @@ class FaultParams:
     stuck_valve_after_s: float | None = None
     heartbeat_silence_after_s: float | None = None
     reversed_valve: bool = False
+    bus_off_after_s: float | None = None
+    bus_off_for_s: float | None = None
+    bus_off_device: str = "encoder"
+    babbling_id: int | None = None
+    babbling_rate_hz: float = 1000.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -48,10 +68,21 @@ class FaultParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-        for name in ("stuck_encoder_after_s", "stuck_valve_after_s", "heartbeat_silence_after_s"):
+        for name in ("stuck_encoder_after_s", "stuck_valve_after_s", "heartbeat_silence_after_s",
+                     "bus_off_after_s", "bus_off_for_s"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be None or a time >= 0 s, got {value!r}")
+        self._check_bus_faults()
+
+    def _check_bus_faults(self) -> None:
+        if self.bus_off_device not in BUS_OFF_DEVICES:
+            raise ValueError(f"bus_off_device must be one of {', '.join(BUS_OFF_DEVICES)}, got {self.bus_off_device!r}")
+        if self.babbling_id is not None and not BABBLING_IDS[0] <= self.babbling_id <= BABBLING_IDS[1]:
+            raise ValueError(f"babbling_id must lie in {BABBLING_IDS[0]:#05x}..{BABBLING_IDS[1]:#05x}, "
+                             f"got {self.babbling_id!r}")
+        if not (math.isfinite(self.babbling_rate_hz) and 0.0 < self.babbling_rate_hz <= MAX_BABBLING_RATE_HZ):
+            raise ValueError(f"babbling_rate_hz must lie in (0, {MAX_BABBLING_RATE_HZ:g}], got {self.babbling_rate_hz!r}")
 
     @property
     def any(self) -> bool:
@@ -70,6 +101,11 @@ class FaultParams:
                 active.append(f"{name}={getattr(self, name):g}")
         if self.reversed_valve:
             active.append("reversed_valve")
+        if self.bus_off_after_s is not None:
+            back = "never back" if self.bus_off_for_s is None else f"back after {self.bus_off_for_s:g} s"
+            active.append(f"bus_off_after_s={self.bus_off_after_s:g} ({self.bus_off_device}, {back})")
+        if self.babbling_id is not None:
+            active.append(f"babbling_id={self.babbling_id:#05x} at {self.babbling_rate_hz:g} Hz")
         return " ".join(active) or "none"
 
 
@@ -82,11 +118,14 @@ class FaultInjector:
         self.dropped = 0
         self.encoder_stuck = False
         self.valve_stuck = False
-        self._pending = params.stuck_encoder_after_s is not None or params.stuck_valve_after_s is not None
+        self.bus_off = False                # the bus-off onset has come (once per run of the emulator)
+        self.babbled = 0                    # babble frames due so far (sent or lost to a stall)
+        self._pending = False
+        self._update_pending()
 
     @property
     def timed_pending(self) -> bool:
-        """Whether a stuck-encoder or stuck-valve fault is still to come (the node's cheap per-SYNC test)."""
+        """Whether a stuck-encoder, stuck-valve or bus-off fault is still to come (the node's cheap per-SYNC test)."""
         return self._pending
 
     def drop(self, elapsed_s: float) -> bool:
@@ -128,10 +167,31 @@ class FaultInjector:
         self._update_pending()
         return True
 
+    def bus_off_now(self, elapsed_s: float) -> bool:
+        """True once, when the bus-off time is reached."""
+        after = self.params.bus_off_after_s
+        if self.bus_off or after is None or elapsed_s < after:
+            return False
+        self.bus_off = True
+        self._update_pending()
+        return True
+
+    def babble_due(self, elapsed_s: float) -> int:
+        """How many babble frames to send now, elapsed_s of model time after the model's start."""
+        if self.params.babbling_id is None:
+            return 0
+        rate = self.params.babbling_rate_hz
+        due = int(elapsed_s * rate) - self.babbled
+        if due <= 0:
+            return 0
+        self.babbled += due
+        return min(due, max(1, int(rate * BABBLE_BURST_S)))
+
     def _update_pending(self) -> None:
         p = self.params
         self._pending = ((p.stuck_encoder_after_s is not None and not self.encoder_stuck)
-                         or (p.stuck_valve_after_s is not None and not self.valve_stuck))
+                         or (p.stuck_valve_after_s is not None and not self.valve_stuck)
+                         or (p.bus_off_after_s is not None and not self.bus_off))
 
     def heartbeats_silent(self, elapsed_s: float) -> bool:
         after = self.params.heartbeat_silence_after_s

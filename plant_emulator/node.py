@@ -9,7 +9,8 @@ valve of the layout. The rest lives in its own module:
 - node_time: when the model runs (from the first enable) and how far (real time, lockstep), and
   the time the devices' timers count (wall time; in lockstep one period per SYNC);
 - node_nmt, node_heartbeat, node_emcy, node_sdo: the CiA 301 parts of a device;
-- faults: what goes wrong and when (drop, latency, stuck sensors, silent heartbeats).
+- faults: what goes wrong and when (drop, latency, stuck sensors, silent heartbeats, a device
+  bus-off, a babbling node).
 
 Hot path (SYNC -> TPDOs): the answer is prepared when the valves' setpoints
 arrive (model advanced to the next SYNC's time, sensors sampled, frames
@@ -40,7 +41,7 @@ from drivers.bus import BusPort
 from drivers.catalogue import VALVE_ROLES
 from drivers.device_side import DeviceSide
 from drivers.eds import eds_path, load_od
-from drivers.protocol import SYNC_COUNTER_MAX, CanProtocol, NmtState, NodeIds
+from drivers.protocol import SYNC_COUNTER_MAX, CanProtocol, NmtCommand, NmtState, NodeIds
 from plant_emulator.faults import FaultInjector, FaultParams
 from plant_emulator.node_devices import (
     COUNTERPARTS,
@@ -115,6 +116,8 @@ class NodeStats:
     heartbeat_trips: int = 0    # valve safe by the rig-heartbeat watchdog (per valve)
     deadline_trips: int = 0     # valve safe by the RPDO deadline (per valve)
     silence_trips: int = 0      # lockstep: valve safe after lockstep_silence_s of wall time without a rig frame (per valve)
+    bus_off_lost: int = 0       # frames the bus-off device did not send, or did not hear
+    babbled: int = 0            # frames of the babbling node sent
 
 
 class EmulatorNode:
@@ -160,6 +163,10 @@ class EmulatorNode:
         self._readings_t = -1.0
         self._delayed: list[tuple[float, int, can.Message]] = []
         self._delayed_seq = 0
+        self._off_bus: EmulatedDevice | None = None   # the device bus-off now (bus_off_after_s)
+        self._off_until_s = math.inf                  # node clock: when it comes back
+        self._babble = None if params.faults.babbling_id is None else can.Message(
+            arbitration_id=params.faults.babbling_id, data=bytes(8), is_extended_id=False)
 
     # -- wiring ----------------------------------------------------------------------
     def _make_device(self, role: str) -> EmulatedDevice:
@@ -249,6 +256,9 @@ class EmulatorNode:
             return False
         self._now_s = self.clock() if now_s is None else now_s
         self.timers.heard(self._now_s)
+        if self._off_bus is not None and _addressed_to(msg, self._off_bus):
+            self.stats.bus_off_lost += 1   # a bus-off controller hears nothing (its setpoints, SDO requests)
+            return False
         handler(msg)
         return True
 
@@ -280,10 +290,14 @@ class EmulatorNode:
         self._now_s = now
         if not self.params.lockstep:
             self.advance_to(now)
+        if now >= self._off_until_s:
+            self._back_on_bus(now)
         self._watch_valves(now)
         self._send_heartbeats(now)
         self._release_delayed(now)
         self._guard_silent_rig(now)
+        if self._babble is not None:
+            self._send_babble()
         wake = now + self.params.idle_step_s
         if self._delayed:
             wake = min(wake, self._delayed[0][0])
@@ -353,6 +367,9 @@ class EmulatorNode:
             self.stats.syncs_prepared += 1
         else:
             self._sample_for_sync(self._now_s)
+        if self._babble is not None:
+            self._send_babble()   # lockstep: the babble of this SYNC's model time (it outranks the TPDOs)
+        devices = self._device_tuple   # without a device gone bus-off meanwhile
         self.stats.syncs_served += 1
         for device in devices:   # no allocation of ours from here to the sends
             if device.nmt.state is OPERATIONAL and device.schedule.due(counter):
@@ -436,7 +453,7 @@ class EmulatorNode:
             self.health.wrong_dlc += 1
             return
         command, node = msg.data[0], msg.data[1]
-        for device in self.devices.values():
+        for device in self._device_tuple:   # on the bus (a bus-off device hears no NMT)
             if device.nmt.addressed(node):
                 device.nmt_command(command, self.timers.producer_s(self._now_s))
         self._frames_ready = False
@@ -448,7 +465,8 @@ class EmulatorNode:
 
     def _on_rig_heartbeat(self, msg: can.Message) -> None:
         for valve in self.valves:
-            valve.consumer.heard(msg.data, self.timers.watchdog_s(self._now_s))
+            if valve is not self._off_bus:
+                valve.consumer.heard(msg.data, self.timers.watchdog_s(self._now_s))
 
     # -- time-driven ----------------------------------------------------------------------------------
     def _timed_faults(self) -> None:
@@ -460,6 +478,36 @@ class EmulatorNode:
         if self.faults.valve_sticks_now(t):
             for valve in self.valves:
                 self.plant.set_valve_stuck(valve.index)
+        if self.faults.bus_off_now(t):
+            self._go_bus_off()
+
+    # -- bus faults ------------------------------------------------------------------------------------
+    def _go_bus_off(self) -> None:
+        device = self.devices.get(self.params.faults.bus_off_device)
+        if device is None:
+            return   # not impersonated here (absent, or valve_b of a five-port layout)
+        self._off_bus = device
+        self._device_tuple = tuple(d for d in self.devices.values() if d is not device)
+        back = self.params.faults.bus_off_for_s
+        self._off_until_s = math.inf if back is None else self._now_s + back
+        self._frames_ready = False
+
+    def _back_on_bus(self, now: float) -> None:
+        """CiA 301 after bus-off recovery: a reset of communication, the boot-up message, pre-operational."""
+        device = self._off_bus
+        self._off_bus, self._off_until_s = None, math.inf
+        self._device_tuple = tuple(self.devices.values())
+        if device is not None:
+            device.nmt_command(NmtCommand.RESET_COMMUNICATION, self.timers.producer_s(now))
+        self._frames_ready = False
+
+    def _send_babble(self) -> None:
+        msg = self._babble
+        if msg is None or not self.time.running:
+            return
+        for _ in range(self.faults.babble_due(self.plant.t_s)):
+            if self.port.send(msg):
+                self.stats.babbled += 1
 
     def _watch_valves(self, now: float) -> None:
         watch = self.timers.watchdog_s(now)   # lockstep: SYNCs are the clock
@@ -516,6 +564,9 @@ class EmulatorNode:
         self._send(msg)
 
     def _send(self, msg: can.Message) -> None:
+        if self._off_bus is not None and _addressed_to(msg, self._off_bus):
+            self.stats.bus_off_lost += 1
+            return
         if self.port.send(msg):
             self.stats.frames_sent += 1
 
@@ -528,7 +579,15 @@ class EmulatorNode:
                 f"{s.heartbeat_trips} heartbeat trips, {s.deadline_trips} deadline trips, "
                 + (f"{s.silence_trips} valve(s) safe after {self.params.lockstep_silence_s:g} s of wall time "
                    "without a frame from the rig, " if s.silence_trips else "")
+                + (f"{s.bus_off_lost} frames lost to bus-off, " if s.bus_off_lost else "")
+                + (f"{s.babbled} babbled, " if s.babbled else "")
                 + f"model t={self.plant.t_s:.3f} s")
+
+
+def _addressed_to(msg: can.Message, device: EmulatedDevice) -> bool:
+    """A node-addressed frame (CANopen function code + node id: PDO, SDO, EMCY, heartbeat) of this device."""
+    frame_id = msg.arbitration_id
+    return frame_id >= 0x080 and (frame_id & 0x7F) == device.node_id
 
 
 def _queued_s(msg: can.Message) -> float:

@@ -240,7 +240,18 @@ def can_rig(config: cfg.RigConfig, clock: Clock | None = None) -> CanRig:
         heartbeat_period_s=config.can.heartbeat_period_s,
         lockstep=config.loop.lockstep,
         sdo_timeout_s=config.devices.sdo_timeout_s,
+        master_listen_s=master_listen_s(config),
+        period_s=config.loop.period_s,
+        max_bus_load=config.safety.max_bus_load,
     ), can_devices(config, protocol), clock)
+
+
+def master_listen_s(config: cfg.RigConfig) -> float:
+    """How long a master listens for another one before its first frame: can.master_listen_s, by
+    default two heartbeat periods (a master that runs is heard at once by its SYNCs; one between
+    runs or in bring-up by its heartbeat, NMT commands or SDO requests)."""
+    chosen = config.can.master_listen_s
+    return 2.0 * config.can.heartbeat_period_s if chosen is None else chosen
 
 
 def simulated_rig(config: cfg.RigConfig, duration_s: float | None = None) -> SimulatedRig:

@@ -19,10 +19,12 @@ import canopen
 from controllers.types import ValveLayout
 from drivers.bringup import DeviceSpec, Identity, answers, read_identity, remote_node, sdo_network
 from drivers.bus import open_bus
+from drivers.other_master import listen_for_master, master_frame_names
 from drivers.protocol import CanProtocol, NmtState
-from rig.build import node_ids
+from rig.build import master_listen_s, node_ids
 from rig.can_devices import device_roles, device_spec, driver_row
 from rig.config import RigConfig
+from rig.rig_io import BusInUseError
 
 STATE_NAMES = {int(s): s.name.lower().replace("_", "-") for s in NmtState}
 
@@ -50,6 +52,7 @@ def scan(config: RigConfig, listen_s: float | None = None) -> tuple[list[NodeRep
     listen = listen_s if listen_s is not None else max(0.3, 2.5 * config.can.heartbeat_period_s)
     bus = open_bus(config.can.bus_kwargs())
     try:
+        _refuse_another_master(config, protocol, bus, [spec.node_id for spec in specs])
         with sdo_network(bus) as network:
             timeout = config.devices.sdo_timeout_s
             nodes = {spec.role: remote_node(network, spec, timeout) for spec in specs if spec.od is not None}
@@ -64,6 +67,17 @@ def scan(config: RigConfig, listen_s: float | None = None) -> tuple[list[NodeRep
     finally:
         bus.shutdown()
     return reports, others
+
+
+def _refuse_another_master(config: RigConfig, protocol: CanProtocol, bus, device_nodes: list[int]) -> None:
+    """Before the scan's first request: a scan while a run goes on would answer nothing useful and disturb it."""
+    listen = master_listen_s(config)
+    if listen <= 0:
+        return
+    heard = listen_for_master(bus, master_frame_names(protocol, device_nodes), listen)
+    if heard is not None:
+        raise BusInUseError(f"{heard} on {config.can.interface} {config.can.channel}")
+    bus.set_filters(None)   # the scan hears every node
 
 
 def _spec_for_scan(config: RigConfig, protocol: CanProtocol, role: str) -> DeviceSpec:

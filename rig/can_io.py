@@ -42,12 +42,13 @@ from drivers.devices import (
     Valve,
 )
 from drivers.health import BusHealth
+from drivers.other_master import listen_for_master, master_frame_names
 from drivers.protocol import CanProtocol, NmtState, frame_bits_worst_case
 from drivers.router import FrameRouter
 from logs.record import CanFrame
 from rig.can_devices import RigDevices
 from rig.clock import Clock
-from rig.rig_io import DeviceReport, RigIOError, Sample
+from rig.rig_io import BusInUseError, DeviceReport, RigIOError, Sample
 
 NAN = math.nan
 
@@ -66,6 +67,15 @@ class CanRigSettings:
     lockstep_wait_s: float = 10.0
     log_frames: bool = True
     sdo_timeout_s: float = 0.3
+    master_listen_s: float = 0.0           # listen this long for another master before sending anything (0: don't)
+    period_s: float = 1.0e-3               # the loop's period (the bus load's window counts cycles)
+    max_bus_load: float | None = None      # trip above this fraction of the bit rate over a window (None: never)
+    bus_load_window_s: float = 0.1
+
+
+# Ids 0x000..0x07F (NMT, the e-stop, and what outranks SYNC on a real bus) reach the rig whoever sends
+# them: a babbling node there is counted (the router's unknown ids) and weighs in the bus load.
+HIGH_PRIORITY_IDS = (0x000, 0x780)
 
 
 class CanRig:
@@ -98,6 +108,10 @@ class CanRig:
         self._wall_to_perf = time.time() - time.perf_counter()
         self._safe_sent = False
         self._armed = False
+        self._window_cycles = max(1, round(settings.bus_load_window_s / settings.period_s))
+        self._cycles_in_window = 0
+        self._bits_at_window = 0
+        self.peak_bus_load = 0.0        # the highest load of a whole window (per model time in lockstep)
         self._setpoint_sent = False     # this cycle sent its setpoints (else the next trigger() sends the hold)
 
     # ------------------------------------------------------------ bring-up
@@ -105,14 +119,26 @@ class CanRig:
     def open(self) -> None:
         """Open the bus (BusOpenError: a config the bus refuses); `rig run` does it before the loop starts.
 
-        The bus receives only the devices' ids, the e-stop and the SDO replies (kernel filters on SocketCAN).
+        First it listens for another master (BusInUseError, with the bus closed again and nothing sent).
+        Then the bus receives only the devices' ids, the e-stop and the SDO replies (kernel filters on SocketCAN).
         """
         if self._port is None:
             protocol, s = self.protocol, self.settings
+            bus = open_bus(dict(s.bus))
+            self._refuse_another_master(bus)
             sdo_replies = {0x580 + spec.node_id for spec in self.devices.sdo_specs}
             accept = protocol.device_tx_ids(s.layout) | {protocol.ids.estop} | sdo_replies
-            self._port = BusPort(open_bus(dict(s.bus)), own_ids=protocol.rig_tx_ids(s.layout), health=self.health,
-                                 accept_ids=accept)
+            self._port = BusPort(bus, own_ids=protocol.rig_tx_ids(s.layout), health=self.health, accept_ids=accept,
+                                 accept_masked=[HIGH_PRIORITY_IDS])
+
+    def _refuse_another_master(self, bus: can.BusABC) -> None:
+        if self.settings.master_listen_s <= 0:
+            return
+        device_nodes = [getattr(self.protocol.node_ids, role) for role in self.devices.by_role()]
+        heard = listen_for_master(bus, master_frame_names(self.protocol, device_nodes), self.settings.master_listen_s)
+        if heard is not None:
+            bus.shutdown()
+            raise BusInUseError(f"{heard} on {self._bus_name()}")
 
     def configure(self, now_s: float) -> None:
         protocol, s = self.protocol, self.settings
@@ -301,12 +327,35 @@ class CanRig:
             return f"EMCY from {role} (node {emcy.node_id:#04x}): error code {emcy.error_code:#06x}"
         for fault in self.heartbeats.check():
             return f"heartbeat of {fault.role} (node {fault.node_id:#04x}) {fault.kind} for {fault.age_s:.3f} s"
+        overload = self._bus_overloaded()
+        if overload is not None:
+            return overload
         for valve in self.valves:
             status = valve.read()
             if status is not None and (status.fault or status.safe_position):
                 name = "AB"[valve.valve_index]
                 return f"valve {name} reports {'fault' if status.fault else 'safe position'} (status {status.status:#04x})"
         return None
+
+    def _bus_overloaded(self) -> str | None:
+        """Each window of cycles (asked once a cycle): the bus load over it, a trip line above the limit.
+
+        Counted over cycles, not the wall clock, so that lockstep gives the load of model time (a babble
+        sent per SYNC weighs the same however fast the machine runs)."""
+        self._cycles_in_window += 1
+        if self._cycles_in_window < self._window_cycles:
+            return None
+        s = self.settings
+        window_s = self._cycles_in_window * s.period_s
+        bits, self._bits_at_window, self._cycles_in_window = self._bits - self._bits_at_window, self._bits, 0
+        load = bits / (window_s * (s.bus.get("bitrate") or self.protocol.bitrate))
+        self.peak_bus_load = max(self.peak_bus_load, load)
+        if s.max_bus_load is None or load <= s.max_bus_load:
+            return None
+        health = self.health
+        foreign = f"; {health.unknown_id} frames of ids none of ours so far (last {health.last_unknown_id:#05x})" \
+            if health.unknown_id else ""
+        return f"bus load {load:.0%} over {window_s:g} s is above safety.max_bus_load ({s.max_bus_load:.0%}){foreign}"
 
     def make_safe(self) -> None:
         """Setpoint 0 with the amplifier disabled, on every valve; never raises."""
@@ -321,7 +370,7 @@ class CanRig:
         self._safe_sent = True
 
     def close(self) -> DeviceReport:
-        report = DeviceReport(frames_bad=self.health.frames_bad, bus_load=self.bus_load(),
+        report = DeviceReport(frames_bad=self.health.frames_bad, bus_load=self.bus_load(), peak_bus_load=self.peak_bus_load,
                               details={k: v for k, v in self.health.as_dict().items() if isinstance(v, int)})
         if self._port is not None:
             try:

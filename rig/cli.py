@@ -82,6 +82,9 @@ def _handle(args: argparse.Namespace) -> int:
         # does, and point stdout at /dev/null so that the final flush cannot raise again.
         _stdout_to_devnull()
         return EXIT_STDOUT_CLOSED
+    except _refusals() as exc:   # another master on the bus: nothing was sent, the run going on is untouched
+        print(f"rig {_command_name(args)}: refused: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_TRIP
     except _user_errors() as exc:
         print(f"rig {args.command}: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USER_ERROR
@@ -135,6 +138,17 @@ def _route_library_logging(debug: bool) -> None:
         root.addHandler(_LIBRARY_LOG)
     if debug:
         logging.basicConfig(level=logging.INFO, stream=sys.stderr)
+
+
+def _refusals() -> tuple[type[BaseException], ...]:
+    from rig.rig_io import BusInUseError
+
+    return (BusInUseError,)
+
+
+def _command_name(args: argparse.Namespace) -> str:
+    sub = getattr(args, "bus_command", None)
+    return f"{args.command} {sub}" if sub else args.command
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:

@@ -46,6 +46,7 @@ class DeviceReport:
 
     frames_bad: int = 0
     bus_load: float = NAN
+    peak_bus_load: float = NAN     # the highest load of one window (CanRig: safety.max_bus_load's measure)
     details: dict[str, float] = field(default_factory=dict)
 
 
@@ -95,3 +96,7 @@ class RigIO(Protocol):
 
 class RigIOError(RuntimeError):
     """The devices could not be brought up or answered wrongly; one line for the user."""
+
+
+class BusInUseError(RigIOError):
+    """Another master was heard on the bus before this one sent anything: a refusal to start (exit 1)."""

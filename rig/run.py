@@ -64,6 +64,7 @@ def run(
     summary.update(
         wall_s=result.wall_s,
         bus_load=device_report.bus_load,
+        peak_bus_load=device_report.peak_bus_load,
         frames_bad=device_report.frames_bad,
         realtime=granted.summary(),
     )

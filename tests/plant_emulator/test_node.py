@@ -465,6 +465,90 @@ def test_heartbeat_silence_stops_the_devices_heartbeats(setup) -> None:
     assert s.rig.encoder.fresh(counter)            # the PDOs go on
 
 
+# -- bus faults: a device bus-off, a babbling node ------------------------------------------------------
+def _encoder_ids(protocol: CanProtocol) -> set[int]:
+    node = protocol.node_ids.encoder
+    return {0x180 + node, 0x700 + node, 0x080 + node, 0x580 + node}
+
+
+def _sdo_read_request(node: int) -> can.Message:
+    return can.Message(arbitration_id=0x600 + node, data=bytes((0x40, 0x00, 0x10, 0, 0, 0, 0, 0)),
+                       is_extended_id=False)   # upload 0x1000:00
+
+
+def test_bus_off_silences_every_id_of_the_device_then_it_boots_back_pre_operational(setup) -> None:
+    faults = FaultParams(bus_off_after_s=0.02, bus_off_for_s=0.5, bus_off_device="encoder")
+    s = started(setup(heartbeat_period_s=0.05, faults=faults))
+    encoder_ids, node = _encoder_ids(s.rig.protocol), s.rig.protocol.node_ids.encoder
+    for _ in range(30):
+        s.cycle(spool_m=(0.0,))
+    assert s.node.faults.bus_off
+    s.rig.frames.clear()
+    s.rig.port.send(_sdo_read_request(node))
+    s.rig.nmt.start()                                      # not heard either: it stays where it was
+    for _ in range(40):
+        counter, _ = s.cycle(spool_m=(0.0,))
+        s.step(0.01)
+    assert encoder_ids.isdisjoint(ids_of(s.rig.frames))   # no TPDO, heartbeat, EMCY or SDO answer
+    assert s.rig.pressures.fresh(counter)                  # the others go on
+    assert s.node.stats.bus_off_lost > 0                   # its heartbeats, the SDO request
+    back = [m for m in s.step(0.5) if m.arbitration_id == 0x700 + node]
+    assert back and back[0].data == bytes((NmtState.BOOT_UP,))   # CiA 301: the boot-up message first
+    assert s.node.nmt_state["encoder"] == NmtState.PRE_OPERATIONAL
+    counter, _ = s.cycle(spool_m=(0.0,))
+    assert not s.rig.encoder.fresh(counter)               # pre-operational: no PDO until NMT start
+    s.rig.nmt.start()
+    s.step()
+    counter, _ = s.cycle(spool_m=(0.0,))
+    assert s.rig.encoder.fresh(counter)
+    s.rig.port.send(_sdo_read_request(node))
+    assert 0x580 + node in ids_of(s.step())               # and SDO answers again
+
+
+def test_a_valve_bus_off_goes_safe_by_its_own_watchdogs(setup) -> None:
+    faults = FaultParams(bus_off_after_s=0.01, bus_off_device="valve_a")   # never back
+    s = started(setup(rpdo_deadline_s=0.01, faults=faults))
+    for _ in range(20):
+        s.rig.heartbeat()
+        s.cycle(spool_m=(1.0e-3,))
+    assert s.node.valves[0].command_m == 1.0e-3 or s.node.faults.bus_off
+    for _ in range(30):
+        s.rig.heartbeat()
+        s.cycle(spool_m=(1.0e-3,))
+    valve = s.node.valves[0]
+    assert valve.command_m == 0.0 and valve.safe_reason == "rpdo_deadline"   # its setpoints no longer reach it
+    assert s.node.stats.setpoints_ignored == 0 and s.node.stats.bus_off_lost >= 30
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_a_babbling_node_floods_its_id_at_its_rate_of_model_time(setup, lockstep: bool) -> None:
+    s = started(setup(lockstep=lockstep, faults=FaultParams(babbling_id=0x010, babbling_rate_hz=3000.0)))
+    quiet = [m for _ in range(20) for m in s.step(1e-3) if m.arbitration_id == 0x010]
+    assert quiet == []                                     # from the model's start (the rig's arming) on
+    s.rig.frames.clear()
+    for _ in range(200):
+        s.cycle(spool_m=(0.0,))
+    s.step()
+    babble = [m for m in s.rig.frames if m.arbitration_id == 0x010]
+    assert len(babble) == s.node.stats.babbled == s.node.faults.babbled == int(s.node.plant.t_s * 3000.0)
+    assert len(babble) == pytest.approx(0.2 * 3000.0, abs=10)
+    assert not any(m.is_extended_id for m in babble) and all(len(m.data) == 8 for m in babble)
+
+
+def test_the_babble_after_a_stall_is_bounded_not_a_burst_of_everything_missed(setup) -> None:
+    s = started(setup(faults=FaultParams(babbling_id=0x010, babbling_rate_hz=10_000.0)))
+    s.cycle(spool_m=(0.0,))
+    burst = [m for m in s.step(0.5) if m.arbitration_id == 0x010]   # half a second held up
+    assert 0 < len(burst) <= 100
+
+
+@pytest.mark.parametrize("fault", [{"babbling_id": 0x001}, {"babbling_id": 0x080}, {"babbling_rate_hz": 0.0},
+                                   {"bus_off_device": "compressor"}, {"bus_off_for_s": -1.0}])
+def test_bus_fault_parameters_out_of_bounds_are_refused(fault) -> None:
+    with pytest.raises(ValueError, match=next(iter(fault))):
+        FaultParams(**fault)
+
+
 # -- lockstep ----------------------------------------------------------------------------------------------
 def test_lockstep_advances_one_period_per_sync_and_not_otherwise(setup) -> None:
     s = started(setup(lockstep=True, period_s=2e-3))
