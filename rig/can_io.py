@@ -111,6 +111,7 @@ class CanRig:
         self._window_cycles = max(1, round(settings.bus_load_window_s / settings.period_s))
         self._cycles_in_window = 0
         self._bits_at_window = 0
+        self._window_started_s = time.perf_counter()
         self.peak_bus_load = 0.0        # the highest load of a whole window (per model time in lockstep)
         self._setpoint_sent = False     # this cycle sent its setpoints (else the next trigger() sends the hold)
 
@@ -232,6 +233,7 @@ class CanRig:
         self._armed = True
         self._setpoint_sent = True
         self._safe_sent = False
+        self._cycles_in_window, self._bits_at_window, self._window_started_s = 0, self._bits, time.perf_counter()
 
     # ------------------------------------------------------------ each cycle
 
@@ -340,13 +342,16 @@ class CanRig:
     def _bus_overloaded(self) -> str | None:
         """Each window of cycles (asked once a cycle): the bus load over it, a trip line above the limit.
 
-        Counted over cycles, not the wall clock, so that lockstep gives the load of model time (a babble
-        sent per SYNC weighs the same however fast the machine runs)."""
+        In lockstep the window is its cycles' model time, so a babble sent per SYNC weighs the same however
+        fast the machine runs."""
         self._cycles_in_window += 1
         if self._cycles_in_window < self._window_cycles:
             return None
         s = self.settings
-        window_s = self._cycles_in_window * s.period_s
+        now = time.perf_counter()
+        # Lockstep: the window's model time. Real time: its wall time (skipped slots make fewer cycles of it).
+        window_s = self._cycles_in_window * s.period_s if s.lockstep else now - self._window_started_s
+        self._window_started_s = now
         bits, self._bits_at_window, self._cycles_in_window = self._bits - self._bits_at_window, self._bits, 0
         load = bits / (window_s * (s.bus.get("bitrate") or self.protocol.bitrate))
         self.peak_bus_load = max(self.peak_bus_load, load)

@@ -30,7 +30,7 @@ from rig.clock import SimulatedClock
 from rig.config import ConfigError, RigConfig, load_config
 from rig.emulate import build_node, node_params, open_port
 from rig.loop import StopRequest
-from rig.rig_io import RigIOError
+from rig.rig_io import BusInUseError, RigIOError
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "emulator-udp.yaml"
 _channels = itertools.count()
@@ -336,3 +336,105 @@ def test_a_device_without_the_counter_byte_that_the_config_does_not_declare_goes
         rig.make_safe()
         rig.close()
         emulator.stop()
+
+
+# -- another master on the bus; a babbling node ------------------------------------------------------------
+def test_another_master_on_the_bus_is_refused_before_any_frame_of_ours(bystander: Bystander) -> None:
+    config = virtual_config("can.master_listen_s=0.2")
+    stop = threading.Event()
+
+    def other_master() -> None:
+        bus = can.Bus(**config.can.bus_kwargs())
+        while not stop.wait(2e-3):
+            bus.send(can.Message(arbitration_id=0x080, data=b"\x01", is_extended_id=False))
+        bus.shutdown()
+
+    sender = threading.Thread(target=other_master, daemon=True)
+    sender.start()
+    rig = build.can_rig(config)
+    try:
+        with pytest.raises(BusInUseError) as error:
+            rig.configure(time.perf_counter())
+    finally:
+        stop.set()
+        sender.join(2)
+    line = str(error.value)
+    assert "\n" not in line and "another master" in line and "SYNC (0x080)" in line and "Hz" in line
+    rig.make_safe()
+    rig.close()                      # nothing to close, nothing sent: not even the NMT of a normal close
+    heard = []
+    while (msg := bystander.bus.recv(0.0)) is not None:
+        if msg.arbitration_id != 0x080:
+            heard.append(msg)
+    assert heard == []
+
+
+def test_alone_on_the_bus_the_rig_listens_the_window_then_comes_up(config: RigConfig, emulator: Emulator) -> None:
+    rig = build.can_rig(config)
+    assert rig.settings.master_listen_s == 2 * config.can.heartbeat_period_s   # the default: two heartbeat periods
+    rig.settings = replace(rig.settings, master_listen_s=0.15)
+    started = time.perf_counter()
+    rig.configure(started)
+    try:
+        assert time.perf_counter() - started >= 0.15
+        assert any(cycle(rig).fresh_position for _ in range(10))
+    finally:
+        rig.make_safe()
+        rig.close()
+
+
+@pytest.mark.parametrize(("rate_hz", "trips"), [(300.0, False), (8000.0, True)])
+def test_a_babbling_node_is_counted_and_trips_on_the_bus_load(rate_hz: float, trips: bool) -> None:
+    config = virtual_config(f"emulator.faults.babbling_id={0x012}", f"emulator.faults.babbling_rate_hz={rate_hz}")
+    emulator = Emulator(config)
+    rig = build.can_rig(config)
+    try:
+        rig.configure(time.perf_counter())
+        rig.arm(time.perf_counter())
+        faults = []
+        for k in range(300):         # three windows of 0.1 s of cycles
+            cycle(rig)
+            faults.append(rig.fault(time.perf_counter()))
+            time.sleep(5e-4)
+    finally:
+        rig.make_safe()
+        rig.close()
+        emulator.stop()
+    assert rig.health.unknown_id > 0 and rig.health.last_unknown_id == 0x012
+    tripped = [f for f in faults if f is not None]
+    if trips:
+        assert tripped and tripped[0].startswith("bus load ") and "safety.max_bus_load (80%)" in tripped[0]
+        assert "last 0x012" in tripped[0]
+    else:
+        assert tripped == [] and 0.0 < rig.peak_bus_load < 0.8   # (these cycles run slower than 1 kHz)
+
+
+@pytest.mark.parametrize("command", [["run", "--no-log", "--quiet"], ["bus", "scan"], ["commission", "bus", "--yes"]])
+def test_each_master_command_refuses_another_master_with_exit_1_and_one_line(
+        command: list[str], capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    from rig.cli import main
+
+    channel = f"can-io-{next(_channels)}"
+    stop = threading.Event()
+
+    def other_master() -> None:
+        bus = can.Bus(interface="virtual", channel=channel)
+        while not stop.wait(2e-3):
+            bus.send(can.Message(arbitration_id=0x080, data=b"\x07", is_extended_id=False))
+        bus.shutdown()
+
+    sender = threading.Thread(target=other_master, daemon=True)
+    sender.start()
+    sets = ["--set", "can.interface=virtual", "--set", f"can.channel={channel}", "--set", "can.bitrate=1000000"]
+    args = [*command[:2], str(CONFIG), *command[2:], *sets] if command[0] == "bus" else \
+        [command[0], str(CONFIG), *command[1:], *sets]
+    if command[0] == "commission":
+        args += ["--calibration", str(tmp_path / "calibration.yaml")]
+    try:
+        code = main(args)
+    finally:
+        stop.set()
+        sender.join(2)
+    err = [line for line in capsys.readouterr().err.splitlines() if "another master" in line]
+    assert code == 1
+    assert len(err) == 1 and "SYNC (0x080)" in err[0] and "nothing was sent" in err[0]
