@@ -69,18 +69,26 @@ def listen_for_master(bus: can.BusABC, names: Mapping[int, str], listen_s: float
     """Listen listen_s seconds (sending nothing) for the master frames in `names`; the refusal's line or None.
 
     The bus receives only those ids meanwhile (kernel filters on SocketCAN); the caller sets its own
-    filters afterwards. A bus that fails to receive ends the listening early (the run then fails on it).
+    filters afterwards. What queued while this process was held up (a loaded machine may not run it
+    for the whole window) is read too, and rates come from the frames' receive timestamps. A bus that
+    fails to receive ends the listening early (the run then fails on it).
     """
     traffic = MasterTraffic(names)
     accept_only(bus, names)
     start = clock()
     deadline = start + listen_s
-    while (remaining := deadline - clock()) > 0:
+    backlog = 0
+    while backlog < MAX_BACKLOG:
+        remaining = deadline - clock()
         try:
-            msg = bus.recv(remaining)
+            msg = bus.recv(max(0.0, remaining))
         except (can.CanError, OSError, ValueError):
             break
         if msg is None:
-            break
-        traffic.add(msg, clock())
+            break     # the window is over (or, past it, nothing more had queued)
+        traffic.add(msg, msg.timestamp if msg.timestamp > 0 else clock())
+        backlog += remaining <= 0
     return traffic.describe(clock() - start)
+
+
+MAX_BACKLOG = 10_000   # frames read past the window's end at most (a master's SYNCs keep coming)

@@ -19,12 +19,11 @@ import canopen
 from controllers.types import ValveLayout
 from drivers.bringup import DeviceSpec, Identity, answers, read_identity, remote_node, sdo_network
 from drivers.bus import open_bus
-from drivers.other_master import listen_for_master, master_frame_names
 from drivers.protocol import CanProtocol, NmtState
 from rig.build import master_listen_s, node_ids
 from rig.can_devices import device_roles, device_spec, driver_row
 from rig.config import RigConfig
-from rig.rig_io import BusInUseError
+from rig.can_io import refuse_another_master
 
 STATE_NAMES = {int(s): s.name.lower().replace("_", "-") for s in NmtState}
 
@@ -69,14 +68,22 @@ def scan(config: RigConfig, listen_s: float | None = None) -> tuple[list[NodeRep
     return reports, others
 
 
+def refuse_another_master_on_bus(config: RigConfig) -> None:
+    """Open the configured bus, listen for another master (BusInUseError), close it: nothing is sent.
+    `rig commission` does it before it claims real time (its motions' bring-ups listen again)."""
+    protocol = CanProtocol(node_ids(config.can.nodes))
+    nodes = [getattr(protocol.node_ids, role) for role in device_roles(ValveLayout(config.plant.valve.layout))]
+    bus = open_bus(config.can.bus_kwargs())
+    try:
+        _refuse_another_master(config, protocol, bus, nodes)
+    finally:
+        bus.shutdown()
+
+
 def _refuse_another_master(config: RigConfig, protocol: CanProtocol, bus, device_nodes: list[int]) -> None:
-    """Before the scan's first request: a scan while a run goes on would answer nothing useful and disturb it."""
-    listen = master_listen_s(config)
-    if listen <= 0:
-        return
-    heard = listen_for_master(bus, master_frame_names(protocol, device_nodes), listen)
-    if heard is not None:
-        raise BusInUseError(f"{heard} on {config.can.interface} {config.can.channel}")
+    """Before the scan's first request: a scan while a run goes on would disturb it."""
+    refuse_another_master(bus, protocol, device_nodes, master_listen_s(config),
+                          f"{config.can.interface} {config.can.channel}")
     bus.set_filters(None)   # the scan hears every node
 
 

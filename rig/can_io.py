@@ -30,7 +30,7 @@ import can
 
 from controllers.types import ValveLayout
 from drivers.bringup import BringUpError, BringUpReport, bring_up, sdo_network
-from drivers.bus import BusPort, open_bus
+from drivers.bus import BusPort, accept_only, open_bus
 from drivers.catalogue import VALVE_ROLES, roles_for
 from drivers.devices import (
     EmcyMonitor,
@@ -78,6 +78,17 @@ class CanRigSettings:
 HIGH_PRIORITY_IDS = (0x000, 0x780)
 
 
+def refuse_another_master(bus: can.BusABC, protocol: CanProtocol, device_nodes: list[int], listen_s: float,
+                          bus_name: str) -> None:
+    """Listen listen_s (0: not at all) sending nothing; BusInUseError naming what was heard. The bus's
+    receive filters are left for the caller to set."""
+    if listen_s <= 0:
+        return
+    heard = listen_for_master(bus, master_frame_names(protocol, device_nodes), listen_s)
+    if heard is not None:
+        raise BusInUseError(f"{heard} on {bus_name}")
+
+
 class CanRig:
     def __init__(self, protocol: CanProtocol, settings: CanRigSettings, devices: RigDevices,
                  clock: Clock | None = None) -> None:
@@ -108,6 +119,7 @@ class CanRig:
         self._wall_to_perf = time.time() - time.perf_counter()
         self._safe_sent = False
         self._armed = False
+        self._listened = False          # for another master, on this bus (refuse_another_master)
         self._window_cycles = max(1, round(settings.bus_load_window_s / settings.period_s))
         self._cycles_in_window = 0
         self._bits_at_window = 0
@@ -120,30 +132,43 @@ class CanRig:
     def open(self) -> None:
         """Open the bus (BusOpenError: a config the bus refuses); `rig run` does it before the loop starts.
 
-        First it listens for another master (BusInUseError, with the bus closed again and nothing sent).
-        Then the bus receives only the devices' ids, the e-stop and the SDO replies (kernel filters on SocketCAN).
+        The bus receives only the devices' ids, the e-stop, the SDO replies and the high-priority ids
+        (kernel filters on SocketCAN).
         """
         if self._port is None:
-            protocol, s = self.protocol, self.settings
-            bus = open_bus(dict(s.bus))
-            self._refuse_another_master(bus)
-            sdo_replies = {0x580 + spec.node_id for spec in self.devices.sdo_specs}
-            accept = protocol.device_tx_ids(s.layout) | {protocol.ids.estop} | sdo_replies
-            self._port = BusPort(bus, own_ids=protocol.rig_tx_ids(s.layout), health=self.health, accept_ids=accept,
-                                 accept_masked=[HIGH_PRIORITY_IDS])
+            self._port = BusPort(open_bus(dict(self.settings.bus)), own_ids=self.protocol.rig_tx_ids(self.settings.layout),
+                                 health=self.health)
+            self._accept_ours()
 
-    def _refuse_another_master(self, bus: can.BusABC) -> None:
-        if self.settings.master_listen_s <= 0:
+    def _accept_ours(self) -> None:
+        protocol, s = self.protocol, self.settings
+        sdo_replies = {0x580 + spec.node_id for spec in self.devices.sdo_specs}
+        accept = protocol.device_tx_ids(s.layout) | {protocol.ids.estop} | sdo_replies
+        accept_only(self._bus_port().bus, accept, [HIGH_PRIORITY_IDS])
+
+    def refuse_another_master(self) -> None:
+        """Listen for another master before the first frame of ours (BusInUseError, the bus closed again
+        with nothing sent: make_safe and close then have no bus to send on). configure() does it unless
+        done already: `rig run` does it before it claims real time, so that a refused second master never
+        competes at SCHED_FIFO with the loop of the run going on."""
+        if self._listened:
             return
+        self.open()
+        port = self._bus_port()
         device_nodes = [getattr(self.protocol.node_ids, role) for role in self.devices.by_role()]
-        heard = listen_for_master(bus, master_frame_names(self.protocol, device_nodes), self.settings.master_listen_s)
-        if heard is not None:
-            bus.shutdown()
-            raise BusInUseError(f"{heard} on {self._bus_name()}")
+        try:
+            refuse_another_master(port.bus, self.protocol, device_nodes, self.settings.master_listen_s,
+                                  self._bus_name())
+        except BusInUseError:
+            self._port = None
+            port.close()
+            raise
+        self._listened = True
+        self._accept_ours()
 
     def configure(self, now_s: float) -> None:
         protocol, s = self.protocol, self.settings
-        self.open()
+        self.refuse_another_master()
         sink = self._send_frame
         self.device_roles = roles_for(self.valve_count)
         self.heartbeats = HeartbeatMonitor(protocol, dict.fromkeys(self.device_roles, s.heartbeat_timeout_s),
@@ -360,7 +385,7 @@ class CanRig:
         health = self.health
         foreign = f"; {health.unknown_id} frames of ids none of ours so far (last {health.last_unknown_id:#05x})" \
             if health.unknown_id else ""
-        return f"bus load {load:.0%} over {window_s:g} s is above safety.max_bus_load ({s.max_bus_load:.0%}){foreign}"
+        return f"bus load {load:.0%} over {window_s:.2f} s is above safety.max_bus_load ({s.max_bus_load:.0%}){foreign}"
 
     def make_safe(self) -> None:
         """Setpoint 0 with the amplifier disabled, on every valve; never raises."""

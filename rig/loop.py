@@ -21,7 +21,7 @@ from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopState
 from logs.sink import Sink
 from rig.clock import Clock
 from rig.estimation import StateEstimation
-from rig.rig_io import RigIO, RigIOError, Sample
+from rig.rig_io import BusInUseError, RigIO, RigIOError, Sample
 from rig.safety import SafetySupervisor
 
 
@@ -128,6 +128,8 @@ class RigLoop:
                 self._set_state(LoopState.ARM, "devices found")
                 cycle, first_deadline, measured_m = self._arm()
                 trip = self._track_from(measured_m, cycle, first_deadline)
+            except BusInUseError:
+                raise   # nothing ran and nothing was sent: a refusal to start, not a trip of a run
             except RigIOError as exc:
                 trip = f"devices: {exc}"
             except Exception as exc:  # a bug of ours must still leave the valve safe

@@ -22,7 +22,7 @@ from rig.config import ConfigError, RigConfig
 from rig.loop import RigLoop, StopRequest
 from rig.outcome import RunOutcome, summarize_run
 from rig.process import claim_realtime, stop_on_signals
-from rig.rig_io import DeviceReport
+from rig.rig_io import BusInUseError, DeviceReport
 from rig.run_log import log_path_for
 
 
@@ -49,6 +49,13 @@ def run(
         raise
     reporter = _Progress(sinks, enabled=progress, period_s=config.loop.period_s)
     loop = build.rig_loop(config, io, clock, sinks=[*sinks, reporter], stop=stop, duration_s=duration_s)
+    try:
+        io.refuse_another_master()   # before real time: a refused master never competes with a running loop
+    except BusInUseError:
+        sinks.close()
+        if path is not None:
+            path.unlink(missing_ok=True)   # as for a bus the config cannot open: no log of a run that never was
+        raise
     granted = claim_realtime(rt, "loop", lockstep=config.loop.lockstep)
     for note in (*io.notes, *granted.notes):
         reporter.warn(note)

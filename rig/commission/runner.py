@@ -35,6 +35,15 @@ def commission(config_path: str | Path, overrides: list[str], steps: list[str], 
     config = load(config_path, overrides, calibration_path)
     session = session or Session(config, sim=sim, assume_yes=assume_yes, progress=progress)
     outcome = CommissionOutcome(calibration_path=calibration_path)
+    if not sim:
+        from rig.bus_scan import refuse_another_master_on_bus
+        from rig.rig_io import BusInUseError
+
+        try:   # before real time: a refused commissioning never competes with the loop of a run going on
+            refuse_another_master_on_bus(config)
+        except BusInUseError as exc:
+            outcome.error = str(exc)
+            return outcome
     # As rig run: the loop's real-time options (nothing but the gc in lockstep or in process).
     granted = claim_realtime(config.loop.realtime, "loop", lockstep=config.loop.lockstep or sim)
     for note in granted.notes:

@@ -385,7 +385,9 @@ def test_alone_on_the_bus_the_rig_listens_the_window_then_comes_up(config: RigCo
 
 @pytest.mark.parametrize(("rate_hz", "trips"), [(300.0, False), (8000.0, True)])
 def test_a_babbling_node_is_counted_and_trips_on_the_bus_load(rate_hz: float, trips: bool) -> None:
-    config = virtual_config(f"emulator.faults.babbling_id={0x012}", f"emulator.faults.babbling_rate_hz={rate_hz}")
+    # The babble shares this interpreter with the rig: heartbeats may come late, which is not this test's point.
+    config = virtual_config(f"emulator.faults.babbling_id={0x012}", f"emulator.faults.babbling_rate_hz={rate_hz}",
+                            "safety.heartbeat_timeout_s=1.0")
     emulator = Emulator(config)
     rig = build.can_rig(config)
     try:
@@ -403,8 +405,8 @@ def test_a_babbling_node_is_counted_and_trips_on_the_bus_load(rate_hz: float, tr
     assert rig.health.unknown_id > 0 and rig.health.last_unknown_id == 0x012
     tripped = [f for f in faults if f is not None]
     if trips:
-        assert tripped and tripped[0].startswith("bus load ") and "safety.max_bus_load (80%)" in tripped[0]
-        assert "last 0x012" in tripped[0]
+        overload = [f for f in tripped if f.startswith("bus load ")]
+        assert overload and "safety.max_bus_load (80%)" in overload[0] and "last 0x012" in overload[0]
     else:
         assert tripped == [] and 0.0 < rig.peak_bus_load < 0.8   # (these cycles run slower than 1 kHz)
 
