@@ -97,3 +97,31 @@ scenarios:
     realtime: true
     criteria:
       trip: sensor stale
+
+  # -- bus faults (issue #21): a device gone bus-off, a babbling node ---------------------------------------
+  - name: bus_off
+    description: >-
+      the encoder goes bus-off at 0.5 s: no TPDO, heartbeat, EMCY or SDO answer, and it hears nothing (it is
+      back after 30 s of wall time with its boot-up message, pre-operational: long after this case). The rig
+      trips naming the encoder: its frames stale (its heartbeat late, where that watchdog fires first)
+    faults: {bus_off_after_s: 0.5, bus_off_for_s: 30.0, bus_off_device: encoder}
+    criteria:
+      trip: [no fresh encoder frame, heartbeat of encoder]
+
+  - name: babbling_node
+    description: >-
+      a node floods id 0x010 at 1 kHz from the arming on (+13 % bus load, above every frame of ours on a real
+      bus); the rig counts it (frames bad), the bus load stays under safety.max_bus_load, and it rides it out
+    faults: {babbling_id: 0x010, babbling_rate_hz: 1000}
+    criteria:
+      trip: none
+      peak_bus_load: {min: 0.5, max: 0.8}
+      frames_bad: {min: 1000}
+
+  - name: babbling_flood
+    description: >-
+      a node floods id 0x002 at 6 kHz (+81 %: the bus is past saturation); the rig trips naming the bus load
+      within its first 0.1 s window, the valve safe, never a hang
+    faults: {babbling_id: 0x002, babbling_rate_hz: 6000}
+    criteria:
+      trip: bus load

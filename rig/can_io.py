@@ -272,6 +272,7 @@ class CanRig:
         self._setpoint_sent = False
         self._previous_counter = self._counter
         self._counter = self.sync.send()
+        self._cycles_in_window += 1
 
     def _send_hold(self) -> None:
         for valve in self.valves:
@@ -365,11 +366,11 @@ class CanRig:
         return None
 
     def _bus_overloaded(self) -> str | None:
-        """Each window of cycles (asked once a cycle): the bus load over it, a trip line above the limit.
+        """Each window of cycles (asked once a cycle; trigger() counts them): the bus load over it, a trip
+        line above the limit.
 
         In lockstep the window is its cycles' model time, so a babble sent per SYNC weighs the same however
         fast the machine runs."""
-        self._cycles_in_window += 1
         if self._cycles_in_window < self._window_cycles:
             return None
         s = self.settings

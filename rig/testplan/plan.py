@@ -37,7 +37,7 @@ from logs.summary import SUMMARY_KEYS
 from rig.config import ConfigError, Faults, StrictLoader
 
 # Figures a criterion may test: the summary of every run, plus what the targets add.
-FIGURES = tuple(k for k in SUMMARY_KEYS if k != "trips") + ("wall_s", "frames_bad")
+FIGURES = tuple(k for k in SUMMARY_KEYS if k != "trips") + ("wall_s", "frames_bad", "peak_bus_load")
 # Figures that depend on the wall clock even in a simulation (never the same twice).
 TIMING_FIGURES = ("wall_s", "real_time_factor", "compute_p50_s", "compute_p99_s", "overruns",
                   "lateness_p50_s", "lateness_p99_s", "lateness_p999_s", "lateness_max_s", "slots_skipped",
