@@ -22,8 +22,8 @@ from drivers.bus import open_bus
 from drivers.protocol import CanProtocol, NmtState
 from rig.build import master_listen_s, node_ids
 from rig.can_devices import device_roles, device_spec, driver_row
-from rig.config import RigConfig
 from rig.can_io import refuse_another_master
+from rig.config import RigConfig
 
 STATE_NAMES = {int(s): s.name.lower().replace("_", "-") for s in NmtState}
 

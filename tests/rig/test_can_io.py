@@ -394,7 +394,7 @@ def test_a_babbling_node_is_counted_and_trips_on_the_bus_load(rate_hz: float, tr
         rig.configure(time.perf_counter())
         rig.arm(time.perf_counter())
         faults = []
-        for k in range(300):         # three windows of 0.1 s of cycles
+        for _ in range(300):         # three windows of 0.1 s of cycles
             cycle(rig)
             faults.append(rig.fault(time.perf_counter()))
             time.sleep(5e-4)
