@@ -102,11 +102,12 @@ scenarios:
   - name: bus_off
     description: >-
       the encoder goes bus-off at 0.5 s: no TPDO, heartbeat, EMCY or SDO answer, and it hears nothing (it is
-      back after 30 s of wall time with its boot-up message, pre-operational: long after this case). The rig
-      trips naming the encoder: its frames stale (its heartbeat late, where that watchdog fires first)
+      back after 30 s of wall time with its boot-up message, pre-operational: long after this case). Lockstep
+      waits for every answer: the rig trips naming the encoder as the silent peer, after the lockstep wait
+      (tests/system/test_bus_faults_system.py: in real time, on its staleness; the next run after it is back)
     faults: {bus_off_after_s: 0.5, bus_off_for_s: 30.0, bus_off_device: encoder}
     criteria:
-      trip: [no fresh encoder frame, heartbeat of encoder]
+      trip: no answer from encoder
 
   - name: babbling_node
     description: >-
