@@ -123,6 +123,10 @@ class CanRig:
         self._window_cycles = max(1, round(settings.bus_load_window_s / settings.period_s))
         self._cycles_in_window = 0
         self._bits_at_window = 0
+        # The window's bits. Lockstep leaves out heartbeats: they keep a wall-time pace (a lockstep run
+        # slower than real time has many per model second), where every other frame keeps the SYNCs'.
+        self._window_bits = 0
+        self._window_skips = range(0x701, 0x780) if settings.lockstep else range(0)
         self._window_started_s = time.perf_counter()
         self.peak_bus_load = 0.0        # the highest load of a whole window (per model time in lockstep)
         self._setpoint_sent = False     # this cycle sent its setpoints (else the next trigger() sends the hold)
@@ -258,7 +262,7 @@ class CanRig:
         self._armed = True
         self._setpoint_sent = True
         self._safe_sent = False
-        self._cycles_in_window, self._bits_at_window, self._window_started_s = 0, self._bits, time.perf_counter()
+        self._cycles_in_window, self._bits_at_window, self._window_started_s = 0, self._window_bits, time.perf_counter()
 
     # ------------------------------------------------------------ each cycle
 
@@ -378,7 +382,7 @@ class CanRig:
         # Lockstep: the window's model time. Real time: its wall time (skipped slots make fewer cycles of it).
         window_s = self._cycles_in_window * s.period_s if s.lockstep else now - self._window_started_s
         self._window_started_s = now
-        bits, self._bits_at_window, self._cycles_in_window = self._bits - self._bits_at_window, self._bits, 0
+        bits, self._bits_at_window, self._cycles_in_window = self._window_bits - self._bits_at_window, self._window_bits, 0
         load = bits / (window_s * (s.bus.get("bitrate") or self.protocol.bitrate))
         self.peak_bus_load = max(self.peak_bus_load, load)
         if s.max_bus_load is None or load <= s.max_bus_load:
@@ -426,13 +430,19 @@ class CanRig:
 
     def _send_frame(self, msg: can.Message) -> bool:
         ok = self._port.send(msg) if self._port is not None else False
-        self._bits += frame_bits_worst_case(len(msg.data))
+        bits = frame_bits_worst_case(len(msg.data))
+        self._bits += bits
+        if msg.arbitration_id not in self._window_skips:
+            self._window_bits += bits
         if self.settings.log_frames:
             self._frames.append(CanFrame(time.time(), msg.arbitration_id, bytes(msg.data), is_rx=False))
         return ok
 
     def _tap(self, msg: can.Message) -> None:
-        self._bits += frame_bits_worst_case(len(msg.data))
+        bits = frame_bits_worst_case(len(msg.data))
+        self._bits += bits
+        if msg.arbitration_id not in self._window_skips:
+            self._window_bits += bits
         if self.settings.log_frames:
             self._frames.append(CanFrame(msg.timestamp, msg.arbitration_id, bytes(msg.data),
                                          msg.is_extended_id, msg.is_error_frame))

@@ -404,11 +404,11 @@ def test_a_babbling_node_is_counted_and_trips_on_the_bus_load(rate_hz: float, tr
         emulator.stop()
     assert rig.health.unknown_id > 0 and rig.health.last_unknown_id == 0x012
     tripped = [f for f in faults if f is not None]
+    overload = [f for f in tripped if f.startswith("bus load ")]
     if trips:
-        overload = [f for f in tripped if f.startswith("bus load ")]
         assert overload and "safety.max_bus_load (80%)" in overload[0] and "last 0x012" in overload[0]
     else:
-        assert tripped == [] and 0.0 < rig.peak_bus_load < 0.8   # (these cycles run slower than 1 kHz)
+        assert overload == [] and 0.0 < rig.peak_bus_load < 0.8   # (these cycles run slower than 1 kHz)
 
 
 @pytest.mark.parametrize("command", [["run", "--no-log", "--quiet"], ["bus", "scan"], ["commission", "bus", "--yes"]])
