@@ -256,6 +256,10 @@ def _parser() -> argparse.ArgumentParser:
 
     add_serve(sub)   # rig serve
 
+    from rig.remote import add_command as add_remote
+
+    add_remote(sub)   # rig remote
+
     p = add("recover", _recover, "rewrite a log cut short (writer killed) into a readable one", config=False)
     p.add_argument("log", help="damaged RUN.mcap")
     p.add_argument("out", help="recovered OUT.mcap")

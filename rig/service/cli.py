@@ -48,6 +48,8 @@ def serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=DEFAULT_PORT)
     p.add_argument("--workers", type=int, default=0, metavar="N", help="sim work on a Dask LocalCluster of N workers")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="sim work on a running Dask scheduler")
+    p.add_argument("--uds", metavar="PATH", help="listen on this Unix socket instead of host:port (a service in a "
+                                                 "network namespace reached from outside it; a reverse proxy)")
     p.add_argument("--certfile", help="TLS certificate (PEM), with --keyfile")
     p.add_argument("--keyfile", help="TLS key (PEM)")
     p.add_argument("--health-every", type=float, default=300.0, metavar="S", help="health check period (default 300 s)")
@@ -132,9 +134,10 @@ def serve(args: argparse.Namespace) -> int:
         raise ConfigError("--certfile and --keyfile: give both (TLS) or neither")
     data_dir = Path(args.data).resolve()
     url = db_url(args.db, args.data)
-    locks = [hold_lock(_db_lock_path(url, data_dir), f"the database {_shown(url)}"),
-             hold_lock(_bus_lock_path(config.can.bus_kwargs()), f"the bus {_bus_line(config.can.bus_kwargs())}")]
-    if args.host not in LOOPBACK and not args.certfile:
+    locks = [hold_lock(_db_lock_path(url, data_dir), f"the database {_shown(url)}")]
+    if not args.no_rig:   # --no-rig never opens the bus: it is no master of it
+        locks.append(hold_lock(_bus_lock_path(config.can.bus_kwargs()), f"the bus {_bus_line(config.can.bus_kwargs())}"))
+    if args.host not in LOOPBACK and not args.certfile and not args.uds:
         print(f"rig serve: warning: listening on {args.host} without TLS: tokens cross the network in clear "
               "(give --certfile/--keyfile)", file=sys.stderr)
     settings = Settings(config_path=config_path, data_dir=data_dir, workdir=Path.cwd(),
@@ -143,9 +146,9 @@ def serve(args: argparse.Namespace) -> int:
                         scheduler_address=args.scheduler)
     app = create_app(settings, url)
     scheme = "https" if args.certfile else "http"
-    print(f"rig serve: {config_path.name} on {scheme}://{args.host}:{args.port} (data {data_dir}, "
-          f"db {_shown(url)})", file=sys.stderr, flush=True)
-    server = uvicorn.Server(uvicorn.Config(app, host=args.host, port=args.port, log_level="warning",
+    where = f"unix:{args.uds}" if args.uds else f"{scheme}://{args.host}:{args.port}"
+    print(f"rig serve: {config_path.name} on {where} (data {data_dir}, db {_shown(url)})", file=sys.stderr, flush=True)
+    server = uvicorn.Server(uvicorn.Config(app, host=args.host, port=args.port, uds=args.uds, log_level="warning",
                                            access_log=False, ssl_certfile=args.certfile, ssl_keyfile=args.keyfile))
     try:
         server.run()

@@ -16,3 +16,6 @@ def service(tmp_path: Path) -> Iterator[Service]:
         yield running
     finally:
         running.stop()
+
+
+from tests.system.conftest import netns  # noqa: E402,F401  (the system tests' private network namespace)

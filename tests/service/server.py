@@ -42,10 +42,19 @@ class Service:
     tokens: dict[str, str] = field(default_factory=dict)
     args: tuple[str, ...] = ()
     popen: object = None
+    uds: Path | None = None      # a service inside a network namespace listens here (reachable from outside)
 
     def client(self, role: str | None = "admin", timeout: float = 30.0) -> httpx.Client:
         headers = {"Authorization": f"Bearer {self.tokens[role]}"} if role else {}
-        return httpx.Client(base_url=self.url, headers=headers, timeout=timeout)
+        return httpx.Client(base_url=self.url, headers=headers, timeout=timeout, transport=self.transport())
+
+    def transport(self) -> httpx.HTTPTransport | None:
+        return httpx.HTTPTransport(uds=str(self.uds)) if self.uds else None
+
+    def async_client(self, role: str = "admin", timeout: float = 30.0) -> httpx.AsyncClient:
+        transport = httpx.AsyncHTTPTransport(uds=str(self.uds)) if self.uds else None
+        return httpx.AsyncClient(base_url=self.url, headers={"Authorization": f"Bearer {self.tokens[role]}"},
+                                 timeout=timeout, transport=transport)
 
     def stop(self, timeout_s: float = 30.0) -> str:
         from rig.process import stop_process
@@ -54,11 +63,21 @@ class Service:
         return err or ""
 
     def restart(self) -> None:
-        self.process = _start(self.config, self.data, self.url.rsplit(":", 1)[1], self.args, self.popen)
+        self.process = _start(self.config, self.data, self.url.rsplit(":", 1)[1], self.args, self.popen, self.uds)
+
+    def kill(self) -> None:
+        """SIGKILL, as a crash would (its job's child gets PR_SET_PDEATHSIG's SIGTERM)."""
+        self.process.kill()
+        self.process.communicate(timeout=30)
 
 
-def _start(config: Path, data: Path, port: str, args: Sequence[str], popen=None) -> subprocess.Popen:
+def _start(config: Path, data: Path, port: str, args: Sequence[str], popen=None,
+           uds: Path | None = None) -> subprocess.Popen:
     argv = [sys.executable, "-m", "rig.cli", "serve", str(config), "--data", str(data), "--port", port, *args]
+    if uds is not None:
+        if uds.exists():
+            uds.unlink()   # a socket file left by a killed service
+        argv += ["--uds", str(uds)]
     launch = popen or subprocess.Popen
     return launch(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
 
@@ -70,8 +89,9 @@ def wait_ready(service: Service, timeout_s: float = 60.0) -> None:
             out, err = service.process.communicate()
             raise RuntimeError(f"rig serve ended ({service.process.returncode}): {err}")
         try:
-            if httpx.get(f"{service.url}/api/health", timeout=2).status_code == 200:
-                return
+            with service.client(None, timeout=2) as client:
+                if client.get("/api/health").status_code == 200:
+                    return
         except httpx.HTTPError:
             pass
         time.sleep(0.1)
@@ -79,12 +99,13 @@ def wait_ready(service: Service, timeout_s: float = 60.0) -> None:
 
 
 def start_service(data: Path, config: Path, args: Sequence[str] = ("--no-rig",), popen=None,
-                  roles: Sequence[str] = ROLES) -> Service:
-    """Tokens for each role (named after it), then the service, once it answers."""
+                  roles: Sequence[str] = ROLES, uds: Path | None = None) -> Service:
+    """Tokens for each role (named after it), then the service, once it answers. popen: where to start it
+    (a NetNs's popen: inside a namespace, reached through the Unix socket uds)."""
     tokens = {role: add_token(data, role, role) for role in roles}
     port = str(free_port())
-    service = Service(f"http://127.0.0.1:{port}", data, config, _start(config, data, port, args, popen), tokens,
-                      tuple(args), popen)
+    service = Service(f"http://127.0.0.1:{port}", data, config, _start(config, data, port, args, popen, uds), tokens,
+                      tuple(args), popen, uds)
     wait_ready(service)
     return service
 

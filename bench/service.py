@@ -1,0 +1,242 @@
+"""`rig serve`'s figures (issue #19), each in one sitting on this (shared, noisy) machine:
+
+1. cancel / e-stop: POST -> the valve's disable frame seen on the bus by a monitor, and POST -> the
+   answer (which must come after the frame), p50/p99 over --tries (emulator + service in a namespace);
+2. the API under load: --clients concurrent clients for --seconds on GET /api/rig and GET /api/jobs
+   (loopback, `rig serve --no-rig`): p50/p99 latency and errors;
+3. one page of a --history-job history on SQLite (GET /api/jobs, newest first; a deep cursor; a filter);
+4. the loop undisturbed: lateness p99 and p99.9 of a run job under the service with 5 live-stream
+   clients and 20 pollers at 10 Hz, divided by the same run as a plain `rig run`, alternated --pairs times.
+
+    .venv/bin/python -m bench.service [--tries 20] [--clients 50] [--seconds 30] [--history-jobs 100000] [--pairs 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import datetime as dt
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from logs.reader import read_run
+from logs.record import LoopState
+from rig.netns import network_namespace
+from tests.service.rig_service import rig_service, wait_rig_state
+from tests.service.server import ROOT, start_service, wait_job
+from tests.system.rig_processes import run_rig
+
+ENDED = ("succeeded", "failed", "error", "cancelled", "interrupted", "expired")
+
+
+def pct(values: list[float], q: float) -> float:
+    return float(np.percentile(np.array(values), q)) if values else float("nan")
+
+
+def ms(value: float) -> str:
+    return f"{value * 1e3:8.2f}"
+
+
+def estop_latency(tries: int) -> None:
+    to_frame: list[float] = []
+    to_answer: list[float] = []
+    late_answers = 0
+    with tempfile.TemporaryDirectory() as tmp, network_namespace() as ns, \
+            rig_service(ns, Path(tmp)) as (service, monitor):
+        operator = service.client("operator")
+        for i in range(tries):
+            wait_rig_state(service, ("idle",))
+            before = time.time()
+            job = operator.post("/api/jobs", json={"kind": "run", "duration_s": 30}).json()
+            monitor.wait_enabled_after(before)
+            time.sleep(0.5)
+            asked = time.time()
+            if i % 2:
+                answer = operator.post("/api/rig/estop")
+            else:
+                answer = operator.post(f"/api/jobs/{job['id']}/cancel")
+            answered = time.time()
+            safe = monitor.safe_after(asked, timeout_s=5)
+            assert answer.status_code == 200 and safe is not None, answer.text
+            to_frame.append(safe - asked)
+            to_answer.append(answered - asked)
+            late_answers += safe > answered
+            wait_job(operator, job["id"], ENDED)
+            if i % 2:
+                operator.post("/api/rig/clear")
+    print(f"\n1. cancel / e-stop ({tries} tries, alternating; run jobs against rig emulate in a namespace)")
+    print(f"{'':<34}{'p50 ms':>8}{'p99 ms':>9}{'max ms':>9}")
+    print(f"{'POST -> disable frame on the bus':<34}{ms(pct(to_frame, 50))} {ms(pct(to_frame, 99))} {ms(max(to_frame))}")
+    print(f"{'POST -> answer':<34}{ms(pct(to_answer, 50))} {ms(pct(to_answer, 99))} {ms(max(to_answer))}")
+    print(f"answers that came before the frame: {late_answers} (must be 0); goal p99 <= 20 ms")
+
+
+async def _hammer(url: str, token: str, clients: int, seconds: float) -> dict[str, tuple[list[float], int]]:
+    results: dict[str, tuple[list[float], int]] = {"/api/rig": ([], 0), "/api/jobs": ([], 0)}
+    deadline = time.monotonic() + seconds
+    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+    async with httpx.AsyncClient(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=30,
+                                 limits=limits) as client:
+        async def one(index: int) -> None:
+            path = "/api/rig" if index % 2 == 0 else "/api/jobs"
+            times, errors = results[path]
+            while time.monotonic() < deadline:
+                started = time.perf_counter()
+                try:
+                    answer = await client.get(path)
+                    ok = answer.status_code == 200
+                except httpx.HTTPError:
+                    ok = False
+                times.append(time.perf_counter() - started)
+                if not ok:
+                    results[path] = (times, results[path][1] + 1)
+
+        await asyncio.gather(*(one(i) for i in range(clients)))
+    return results
+
+
+def api_under_load(clients: int, seconds: float) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        service = start_service(Path(tmp) / "data", ROOT / "configs" / "paper.yaml")
+        try:
+            with service.client("operator") as operator:   # a history to page through, a queue to count
+                for _ in range(20):
+                    operator.post("/api/jobs", json={"kind": "run", "duration_s": 1})
+            results = asyncio.run(_hammer(service.url, service.tokens["viewer"], clients, seconds))
+        finally:
+            service.stop()
+    print(f"\n2. API under load: {clients} concurrent clients for {seconds:g} s on loopback (rig serve --no-rig)")
+    print(f"{'path':<12}{'requests':>10}{'p50 ms':>9}{'p99 ms':>9}{'errors':>8}")
+    for path, (times, errors) in results.items():
+        print(f"{path:<12}{len(times):>10}{ms(pct(times, 50))} {ms(pct(times, 99))}{errors:>8}")
+    print("goal p99 <= 50 ms, no errors")
+
+
+def history_page(jobs: int) -> None:
+    from rig.service.store import Job, open_store
+
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "data"
+        data.mkdir()
+        _, sessions = open_store(f"sqlite:///{data / 'rig.db'}")
+        start = dt.datetime(2026, 1, 1)
+        with sessions() as session:
+            session.execute(Job.__table__.insert(), [
+                {"kind": ("run", "test", "simulate")[i % 3], "state": "succeeded", "priority": 0, "moves_rig": i % 3 == 0,
+                 "owner": "ci", "submitted_at": start + dt.timedelta(seconds=i), "request": {"kind": "run"},
+                 "config_name": "configs/paper.yaml", "config_yaml": "", "version": "bench",
+                 "summary": {"max_abs_error_m": 1e-3 + i * 1e-9}} for i in range(jobs)])
+            session.commit()
+        service = start_service(data, ROOT / "configs" / "paper.yaml")
+        try:
+            rows = []
+            with service.client("viewer") as client:
+                for label, params in (("newest 50", {"limit": 50}), ("deep cursor", {"limit": 50, "cursor": jobs // 2}),
+                                      ("kind=test", {"limit": 50, "kind": "test"}),
+                                      ("since+until", {"limit": 50, "since": "2026-01-01T10:00:00",
+                                                       "until": "2026-01-01T12:00:00"})):
+                    times = []
+                    for _ in range(21):
+                        started = time.perf_counter()
+                        answer = client.get("/api/jobs", params=params)
+                        times.append(time.perf_counter() - started)
+                        assert answer.status_code == 200 and len(answer.json()["jobs"]) == 50
+                    rows.append((label, times))
+        finally:
+            service.stop()
+    print(f"\n3. one page of a {jobs}-job history on SQLite (21 requests each, HTTP included)")
+    print(f"{'page':<14}{'p50 ms':>9}{'max ms':>9}")
+    for label, times in rows:
+        print(f"{label:<14}{ms(pct(times, 50))} {ms(max(times))}")
+    print("goal <= 100 ms")
+
+
+def _lateness(log: Path) -> tuple[float, float]:
+    cycles = read_run(log).cycles
+    tracking = cycles["state"] == int(LoopState.RUN)
+    lateness = cycles["lateness_s"][tracking]
+    return float(np.percentile(lateness, 99)), float(np.percentile(lateness, 99.9))
+
+
+def loop_undisturbed(pairs: int, duration_s: float = 8.0) -> None:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp, network_namespace() as ns, \
+            rig_service(ns, Path(tmp)) as (service, _monitor):
+        operator = service.client("operator")
+        for pair in range(pairs):
+            wait_rig_state(service, ("idle",))
+            # the service's run with 5 live clients and 20 pollers at 10 Hz
+            job = operator.post("/api/jobs", json={"kind": "run", "duration_s": duration_s}).json()
+            stop_load = threading.Event()
+            threads = [threading.Thread(target=_live_client, args=(service, job["id"], stop_load)) for _ in range(5)]
+            threads += [threading.Thread(target=_poller, args=(service, stop_load)) for _ in range(20)]
+            for thread in threads:
+                thread.start()
+            done = wait_job(operator, job["id"], ENDED, timeout_s=300)
+            stop_load.set()
+            for thread in threads:
+                thread.join()
+            served = Path(service.data) / "jobs" / str(job["id"]) / "run.mcap"
+            # the same run as a plain `rig run`, beside the idle service (it must not open the bus meanwhile:
+            # the service's health check runs between its own jobs only, and no job is queued)
+            wait_rig_state(service, ("idle",))
+            plain_log = Path(tmp) / f"plain-{pair}.mcap"
+            plain = run_rig(ns, plain_log, "--duration", str(duration_s))
+            if done["state"] != "succeeded" or plain.returncode != 0:
+                print(f"pair {pair}: service {done['state']} ({done.get('reason')}), plain exit {plain.returncode}")
+                continue
+            rows.append((_lateness(served), _lateness(plain_log)))
+    print(f"\n4. loop lateness: run job under the service (5 live clients, 20 pollers at 10 Hz) / plain rig run, "
+          f"{duration_s:g} s runs alternated")
+    print(f"{'pair':<6}{'served p99 us':>14}{'plain p99 us':>13}{'ratio':>7}{'served p99.9':>14}{'plain p99.9':>13}{'ratio':>7}")
+    ratios99, ratios999 = [], []
+    for i, ((s99, s999), (p99, p999)) in enumerate(rows):
+        ratios99.append(s99 / p99)
+        ratios999.append(s999 / p999)
+        print(f"{i:<6}{s99 * 1e6:>14.0f}{p99 * 1e6:>13.0f}{s99 / p99:>7.2f}{s999 * 1e6:>14.0f}{p999 * 1e6:>13.0f}"
+              f"{s999 / p999:>7.2f}")
+    if rows:
+        print(f"median ratio p99 {np.median(ratios99):.2f}, p99.9 {np.median(ratios999):.2f} (goal <= 1.2)")
+
+
+def _live_client(service, job_id: int, stop_load: threading.Event) -> None:
+    with service.client("viewer", timeout=60) as client, client.stream("GET", f"/api/jobs/{job_id}/live") as stream:
+        for _ in stream.iter_lines():
+            if stop_load.is_set():
+                return
+
+
+def _poller(service, stop_load: threading.Event) -> None:
+    with service.client("viewer") as client:
+        while not stop_load.is_set():
+            client.get("/api/rig")
+            time.sleep(0.1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tries", type=int, default=20)
+    parser.add_argument("--clients", type=int, default=50)
+    parser.add_argument("--seconds", type=float, default=30.0)
+    parser.add_argument("--history-jobs", type=int, default=100_000)
+    parser.add_argument("--pairs", type=int, default=3)
+    parser.add_argument("--only", choices=("estop", "api", "history", "loop"), action="append")
+    args = parser.parse_args()
+    only = set(args.only or ("estop", "api", "history", "loop"))
+    if "api" in only:
+        api_under_load(args.clients, args.seconds)
+    if "history" in only:
+        history_page(args.history_jobs)
+    if "estop" in only:
+        estop_latency(args.tries)
+    if "loop" in only:
+        loop_undisturbed(args.pairs)
+
+
+if __name__ == "__main__":
+    main()

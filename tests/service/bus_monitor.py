@@ -1,0 +1,46 @@
+"""A bus monitor for the service's system tests and bench: `python -m tests.service.bus_monitor CONFIG`.
+
+Prints one line per valve setpoint frame that disables the amplifier: `SAFE <unix time> <id>` (the wall
+clock is the same inside and outside a network namespace), after a first line `ready`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import can
+
+from drivers.protocol import CanProtocol, ControlWord
+from rig.build import node_ids
+from rig.config import load_config
+
+
+def main() -> None:
+    config = load_config(sys.argv[1])
+    protocol = CanProtocol(node_ids(config.can.nodes))
+    setpoints = set(protocol.ids.valve_setpoint)
+    bus = can.Bus(**config.can.bus_kwargs())
+    print("ready", flush=True)
+    enabled: dict[int, bool] = {}
+    try:
+        while True:
+            frame = bus.recv(1.0)
+            if frame is None or frame.arbitration_id not in setpoints:
+                continue
+            codec = protocol.codec_for_id(frame.arbitration_id)
+            values = codec.decode(bytes(frame.data))
+            on = bool(int(values[codec.index("ControlWord")]) & ControlWord.ENABLE)
+            if enabled.get(frame.arbitration_id, False) and not on:
+                print(f"SAFE {time.time():.6f} {frame.arbitration_id:#05x}", flush=True)
+            elif on and not enabled.get(frame.arbitration_id, False):
+                print(f"ENABLED {time.time():.6f} {frame.arbitration_id:#05x}", flush=True)
+            enabled[frame.arbitration_id] = on
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bus.shutdown()
+
+
+if __name__ == "__main__":
+    main()
