@@ -36,7 +36,8 @@ log = logging.getLogger("rig.service")
 
 ACTIVE = ("running", "awaiting_confirmation")
 FINAL = ("succeeded", "failed", "error", "cancelled", "interrupted", "expired")
-TICK_S = 0.05
+TICK_S = 0.05                      # the children's pipes are read at least this often
+HOUSEKEEPING_S = 0.5               # leases, queue timeouts, limits, the next job: this often, or when woken
 SAFE_ANSWER_TIMEOUT_S = 10.0
 KILL_AFTER_S = 15.0                # a child that has not ended this long after its e-stop is killed
 
@@ -66,6 +67,7 @@ class Scheduler:
         self._health_due = True
         self._lock = threading.RLock()
         self._wake = threading.Event()
+        self._woken = True
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
         self._selector = selectors.DefaultSelector()
@@ -87,12 +89,14 @@ class Scheduler:
             self._thread.join(timeout=KILL_AFTER_S + 5)
 
     def wake(self) -> None:
+        self._woken = True
         self._wake.set()
 
     def _children(self) -> list[ChildJob]:
         return [c for c in (self.rig_job, self.side_job) if c is not None]
 
     def _run(self) -> None:
+        last = 0.0
         while True:
             try:
                 self._poll(TICK_S)
@@ -100,6 +104,9 @@ class Scheduler:
                     if not self._children():
                         return
                     continue
+                if not self._woken and time.monotonic() - last < HOUSEKEEPING_S:
+                    continue
+                self._woken, last = False, time.monotonic()
                 self._check_limits()
                 self._expire_lease()
                 self._expire_queued()
@@ -185,20 +192,21 @@ class Scheduler:
             return True, {"holder": holder, "expires_at": _iso(row.lease_expires_at), "ttl_s": ttl_s}
 
     def end_lease(self, holder: str | None) -> bool:
-        """holder None: whoever holds it (an admin). The holder's running job takes its e-stop path."""
+        """holder None: whoever holds it (an admin). A job the holder has running goes on (it was asked for);
+        a lease that expires instead stops it (nobody renewed: nobody is watching)."""
         with self._lock, self.sessions() as session:
             row = self._rig_row(session)
             if not self._live_lease(row) or (holder is not None and row.lease_holder != holder):
                 return False
-            self._release(session, row, "lease ended")
+            self._release(session, row, "lease ended", stop_holders_job=False)
             return True
 
-    def _release(self, session: Session, row: RigState, why: str) -> None:
+    def _release(self, session: Session, row: RigState, why: str, stop_holders_job: bool = True) -> None:
         holder = row.lease_holder
         row.lease_holder, row.lease_expires_at = None, None
         session.commit()
         child = self.rig_job
-        if child is not None and holder is not None:
+        if child is not None and holder is not None and stop_holders_job:
             job = session.get(Job, child.job_id)
             if job is not None and job.owner == holder:
                 self.estop_job(child, f"{why}: valve safe")

@@ -137,3 +137,46 @@ def test_tokens_and_queue_survive_a_restart(tmp_path) -> None:
         assert service.client("operator").get(f"/api/jobs/{job['id']}").json()["state"] == "queued"
     finally:
         service.stop()
+
+
+def test_leases_are_held_renewed_refused_to_others_and_expire(service: Service) -> None:
+    import time
+
+    operator, admin = service.client("operator"), service.client("admin")
+    assert service.client("submitter").post("/api/rig/lease", json={"ttl_s": 60}).status_code == 403
+    taken = operator.post("/api/rig/lease", json={"ttl_s": 60})
+    assert taken.status_code == 201 and taken.json()["holder"] == "operator"
+    assert admin.post("/api/rig/lease", json={"ttl_s": 60}).status_code == 409
+    assert admin.post("/api/rig/lease/renew", json={"ttl_s": 60}).status_code == 409
+    assert operator.post("/api/rig/lease/renew", json={"ttl_s": 1}).status_code == 200
+    assert operator.get("/api/rig").json()["lease"]["holder"] == "operator"
+    time.sleep(2.5)
+    assert operator.get("/api/rig").json()["lease"] is None            # expired: the rig is free
+    assert admin.post("/api/rig/lease", json={"ttl_s": 60}).status_code == 201
+    assert admin.delete("/api/rig/lease").status_code == 200
+    assert operator.delete("/api/rig/lease").status_code == 409
+    assert operator.post("/api/rig/lease", json={"ttl_s": -1}).status_code == 422
+
+
+def test_a_commissioning_motion_waits_for_an_operator_to_confirm(service: Service) -> None:
+    submitter, operator = service.client("submitter"), service.client("operator")
+    job = submitter.post("/api/jobs", json={"kind": "commission", "step": "valve", "sim": True}).json()
+    asking = wait_job(submitter, job["id"], ("awaiting_confirmation", "failed", "error", "succeeded"))
+    assert asking["state"] == "awaiting_confirmation", asking
+    assert asking["question"].startswith("about to move:")
+    assert submitter.post(f"/api/jobs/{job['id']}/confirm", json={"answer": "yes"}).status_code == 403
+    assert operator.post(f"/api/jobs/{job['id']}/confirm", json={"answer": "maybe"}).status_code == 422
+    answered = operator.post(f"/api/jobs/{job['id']}/confirm", json={"answer": "yes"})
+    assert answered.status_code == 200 and answered.json()["question"] == asking["question"]
+    done = wait_job(submitter, job["id"], ("succeeded", "failed", "error", "cancelled"), timeout_s=300)
+    assert done["state"] == "succeeded", done
+    assert "calibration.yaml" in {a["name"] for a in done["artifacts"]}
+
+
+def test_a_commissioning_question_answered_no_cancels_the_job(service: Service) -> None:
+    submitter, operator = service.client("submitter"), service.client("operator")
+    job = submitter.post("/api/jobs", json={"kind": "commission", "step": "valve", "sim": True}).json()
+    wait_job(submitter, job["id"], ("awaiting_confirmation",))
+    assert operator.post(f"/api/jobs/{job['id']}/confirm", json={"answer": "no"}).status_code == 200
+    done = wait_job(submitter, job["id"], ("succeeded", "failed", "error", "cancelled"))
+    assert done["state"] == "failed" and "not confirmed" in (done["reason"] or ""), done

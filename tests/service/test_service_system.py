@@ -42,7 +42,9 @@ def test_six_jobs_from_three_clients_never_overlap_and_run_in_queue_order(netns:
         admin = service.client("admin")
         second = admin.post("/api/tokens", json={"name": "operator2", "role": "operator"}).json()["token"]
         service.tokens["operator2"] = second
-        assert admin.post("/api/rig/lease", json={"ttl_s": 120}).status_code == 201   # holds the queue back
+        lead = service.tokens["lead"] = admin.post("/api/tokens", json={"name": "lead", "role": "operator"}).json()["token"]
+        assert lead
+        assert service.client("lead").post("/api/rig/lease", json={"ttl_s": 300}).status_code == 201   # holds the queue
         jobs = [("operator", {"kind": "run", "duration_s": 1.0, "priority": 0}),
                 ("operator2", {"kind": "run", "duration_s": 1.0, "priority": 2}),
                 ("operator", {"kind": "test", "plan_yaml": PLAN, "plan_name": "smoke.yaml", "target": "rig",
@@ -67,8 +69,9 @@ def test_six_jobs_from_three_clients_never_overlap_and_run_in_queue_order(netns:
             thread.start()
         for thread in threads:
             thread.join()
-        # The admin's own job may start while its lease holds; the others wait for the lease's end.
-        assert admin.delete("/api/rig/lease").status_code == 200
+        time.sleep(2)
+        assert all(admin.get(f"/api/jobs/{i}").json()["state"] == "queued" for i in ids)   # not the holder's
+        assert service.client("lead").delete("/api/rig/lease").status_code == 200
         done = [wait_job(admin, i, ENDED, timeout_s=600) for i in ids]
         for job in done:
             assert job["state"] == "succeeded", job
@@ -79,7 +82,7 @@ def test_six_jobs_from_three_clients_never_overlap_and_run_in_queue_order(netns:
         intervals = sorted((_iso(j["started_at"]), _iso(j["ended_at"]), j["id"]) for j in done)
         for (_, end, _), (start, _, _) in zip(intervals, intervals[1:], strict=False):
             assert start >= end, intervals
-        waited = [j for j in done if j["owner"] != "admin"]
+        waited = done
         started = sorted(waited, key=lambda j: _iso(j["started_at"]))
         expected = sorted(waited, key=lambda j: (-j["priority"], _iso(j["submitted_at"]), j["id"]))
         assert [j["id"] for j in started] == [j["id"] for j in expected]
