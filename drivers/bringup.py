@@ -10,7 +10,8 @@ The same client reads identity and state for `rig bus scan`.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator, Sequence
+import time
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -83,14 +84,41 @@ def abort_text(code: int) -> str:
     return f"SDO abort {code:#010x} ({SDO_ABORT_TEXT.get(code, 'see CiA 301')})"
 
 
+FrameTap = Callable[[can.Message], object]
+
+
+class _TappedNetwork(canopen.Network):
+    """canopen's Network that also hands every frame it sends to a tap (the rig's log keeps the bring-up)."""
+
+    def __init__(self, bus: can.BusABC, sent: FrameTap) -> None:
+        super().__init__(bus)
+        self._sent = sent
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        super().send_message(can_id, data, remote)
+        self._sent(can.Message(timestamp=time.time(), arbitration_id=can_id, data=bytes(data),
+                               is_extended_id=can_id > 0x7FF, is_remote_frame=remote, is_rx=False))
+
+
+class _Tap(can.Listener):
+    def __init__(self, received: FrameTap) -> None:
+        self._received = received
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._received(msg)
+
+
 @contextmanager
-def sdo_network(bus: can.BusABC) -> Iterator[canopen.Network]:
+def sdo_network(bus: can.BusABC, sent: FrameTap | None = None,
+                received: FrameTap | None = None) -> Iterator[canopen.Network]:
     """canopen's Network on the rig's own bus, with a receive thread only while the block runs.
 
     The cycle reads the bus itself afterwards: the notifier is stopped (never the bus) on exit.
+    sent, received: called with each frame the network sends and each frame the bus delivers meanwhile.
     """
-    network = canopen.Network(bus)
-    network.notifier = can.Notifier(bus, network.listeners, timeout=0.01)
+    network = _TappedNetwork(bus, sent) if sent is not None else canopen.Network(bus)
+    listeners = list(network.listeners) + ([_Tap(received)] if received is not None else [])
+    network.notifier = can.Notifier(bus, listeners, timeout=0.01)
     try:
         yield network
     finally:

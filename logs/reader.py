@@ -28,6 +28,7 @@ from logs.schema import (
     EVENTS_TOPIC,
     FLAG_ERROR,
     FLAG_EXTENDED,
+    FLAG_REMOTE,
     FLAG_RX,
     STATS_TOPIC,
     dtype_from_schema_text,
@@ -39,7 +40,10 @@ from logs.schema import (
 
 @dataclass
 class Frames:
-    """All CAN frames of a run, column-wise; data of frame i is data[offset[i]:offset[i]+dlc[i]]."""
+    """All CAN frames of a run, column-wise; data of frame i is data[offset[i]:offset[i]+dlc[i]].
+
+    cycle_t_s: the run time (t_s) of the cycle that logged the frame, as its /can message says.
+    """
 
     cycle: np.ndarray
     timestamp_s: np.ndarray
@@ -48,6 +52,7 @@ class Frames:
     dlc: np.ndarray
     offset: np.ndarray
     data: np.ndarray
+    cycle_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __len__(self) -> int:
         return len(self.cycle)
@@ -62,6 +67,7 @@ class Frames:
                 is_extended_id=bool(f & FLAG_EXTENDED),
                 is_error_frame=bool(f & FLAG_ERROR),
                 is_rx=bool(f & FLAG_RX),
+                is_remote_frame=bool(f & FLAG_REMOTE),
             )
             for t, i, f, n, o in zip(self.timestamp_s, self.arbitration_id, self.flags, self.dlc, self.offset, strict=True)
         ]
@@ -157,14 +163,16 @@ def _share_unknown_losses(damage: list[Damage], expected: int | None, read: int)
 
 def _frames(payloads: list[bytes]) -> Frames:
     cycles: list[int] = []
+    cycle_times: list[float] = []
     stamps: list[float] = []
     ids: list[int] = []
     flags: list[int] = []
     dlcs: list[int] = []
     data: list[bytes] = []
     for payload in payloads:
-        _, cycle, s, i, f, d, blob = unpack_can_columns(payload)
+        t_s, cycle, s, i, f, d, blob = unpack_can_columns(payload)
         cycles.extend([cycle] * len(s))
+        cycle_times.extend([t_s] * len(s))
         stamps.extend(s)
         ids.extend(i)
         flags.extend(f)
@@ -182,6 +190,7 @@ def _frames(payloads: list[bytes]) -> Frames:
         dlc=dlc,
         offset=offset,
         data=np.frombuffer(b"".join(data), dtype=np.uint8),
+        cycle_t_s=np.asarray(cycle_times, dtype=np.float64),
     )
 
 

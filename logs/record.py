@@ -81,7 +81,8 @@ class CanFrame:
     data: bytes
     is_extended_id: bool = False
     is_error_frame: bool = False
-    is_rx: bool = True
+    is_rx: bool = True              # False: sent by the rig
+    is_remote_frame: bool = False
 
 
 class EventLevel(IntEnum):

@@ -256,7 +256,7 @@ def unpack_stats(payload: bytes) -> LoopStats:
 # ---------------------------------------------------------------- /can
 
 # Column-wise frames of one cycle: one struct.pack per cycle instead of one CDR
-# struct per frame. flags: bit 0 extended id, bit 1 error frame, bit 2 received.
+# struct per frame. flags: bit 0 extended id, bit 1 error frame, bit 2 received, bit 3 remote frame.
 CAN_SCHEMA_TEXT = (
     "float64 t_s\n"
     "int64 cycle\n"
@@ -269,6 +269,7 @@ CAN_SCHEMA_TEXT = (
 FLAG_EXTENDED = 1
 FLAG_ERROR = 2
 FLAG_RX = 4
+FLAG_REMOTE = 8
 
 _can_structs: dict[tuple[int, int], struct.Struct] = {}
 
@@ -310,6 +311,7 @@ def pack_can(t_s: float, cycle: int, frames: Sequence[CanFrame]) -> bytes:
     ids = [f.arbitration_id for f in frames]
     flags = [
         (FLAG_EXTENDED if f.is_extended_id else 0) | (FLAG_ERROR if f.is_error_frame else 0) | (FLAG_RX if f.is_rx else 0)
+        | (FLAG_REMOTE if f.is_remote_frame else 0)
         for f in frames
     ]
     dlcs = [len(f.data) for f in frames]
@@ -338,6 +340,7 @@ def unpack_can(payload: bytes) -> tuple[float, int, list[CanFrame]]:
                 is_extended_id=bool(flag & FLAG_EXTENDED),
                 is_error_frame=bool(flag & FLAG_ERROR),
                 is_rx=bool(flag & FLAG_RX),
+                is_remote_frame=bool(flag & FLAG_REMOTE),
             )
         )
         start += dlc

@@ -208,11 +208,10 @@ class CanRig:
         for spec in specs:
             self.nmt.enter_pre_operational(spec.node_id)
         try:
-            with sdo_network(self._bus_port().bus) as network:
+            with sdo_network(self._bus_port().bus, sent=self._tap_sent, received=self._tap) as network:
                 self.bringup = bring_up(network, specs, self.settings.sdo_timeout_s)
         except BringUpError as error:
             raise RigIOError(f"bring-up on {self._bus_name()}: {error}") from None
-        self._frames.clear()
 
     def _wait_for_devices(self) -> None:
         deadline = time.perf_counter() + self.settings.boot_timeout_s
@@ -221,8 +220,7 @@ class CanRig:
             self.heartbeat.tick()
             self.router.receive_until(self._bus_port(), min(deadline, time.perf_counter() + 0.02), clock=time.perf_counter)
             if all(self._operational(role) for role in self.device_roles):
-                self._frames.clear()
-                return
+                return   # the bring-up's frames (NMT, SDO, boot-up, heartbeats) go into the first cycle's record
         silent = [f"{role} (node {getattr(self.protocol.node_ids, role):#04x})"
                   for role in self.device_roles if not self._operational(role)]
         raise RigIOError(
@@ -438,6 +436,13 @@ class CanRig:
             self._frames.append(CanFrame(time.time(), msg.arbitration_id, bytes(msg.data), is_rx=False))
         return ok
 
+    def _tap_sent(self, msg: can.Message) -> None:
+        """A frame the SDO client sent during bring-up."""
+        self._bits += frame_bits_worst_case(len(msg.data))
+        if self.settings.log_frames:
+            self._frames.append(CanFrame(msg.timestamp, msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
+                                         is_rx=False, is_remote_frame=msg.is_remote_frame))
+
     def _tap(self, msg: can.Message) -> None:
         bits = frame_bits_worst_case(len(msg.data))
         self._bits += bits
@@ -445,7 +450,7 @@ class CanRig:
             self._window_bits += bits
         if self.settings.log_frames:
             self._frames.append(CanFrame(msg.timestamp, msg.arbitration_id, bytes(msg.data),
-                                         msg.is_extended_id, msg.is_error_frame))
+                                         msg.is_extended_id, msg.is_error_frame, True, msg.is_remote_frame))
 
     def take_frames(self) -> list[CanFrame]:
         """Frames sent and received since the last cycle's collect (the safe command's, at the end)."""

@@ -152,6 +152,7 @@ def _command_name(args: argparse.Namespace) -> str:
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
+    from logs.can_trace import TraceError
     from logs.disk import LogTargetError
     from logs.mcap_scan import LogError
     from logs.writer import LogOpenError
@@ -159,7 +160,7 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from rig.rig_io import RigIOError
 
     errors: list[type[BaseException]] = [ConfigError, RigIOError, LogError, LogTargetError, LogOpenError,
-                                         FileNotFoundError]
+                                         FileNotFoundError, TraceError]
     try:
         from drivers.bus import BusOpenError
         errors.append(BusOpenError)
@@ -230,14 +231,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", dest="faults", action="append", default=[], metavar="NAME=VALUE",
                    help="inject a fault, e.g. --fault drop_rate=0.01 --fault stuck_encoder_after_s=1")
 
-    bus = sub.add_parser("bus", help="the CAN bus: `rig bus scan CONFIG`", description="the CAN bus")
-    bus_sub = bus.add_subparsers(dest="bus_command", required=True, metavar="scan")   # `rig bus` alone: a usage error
+    bus = sub.add_parser("bus", help="the CAN bus: `rig bus scan|dump|replay ...`", description="the CAN bus")
+    bus_sub = bus.add_subparsers(dest="bus_command", required=True, metavar="scan|dump|replay")   # alone: a usage error
     p = bus_sub.add_parser("scan", help="which nodes answer: NMT state, identity, device type against the config",
                            description="which nodes answer: NMT state, identity (0x1018), device type (0x1000)")
     p.add_argument("config", help="rig config (YAML), e.g. configs/emulator-udp.yaml")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(handler=_bus_scan)
+    from rig.bus_trace import add_commands as add_bus_trace_commands
+
+    add_bus_trace_commands(bus_sub)   # rig bus dump, rig bus replay
 
     p = add("report", _report, "print the figures of a run from its log alone", config=False)
     p.add_argument("log", help="RUN.mcap")
@@ -259,6 +263,14 @@ def _parser() -> argparse.ArgumentParser:
     from rig.remote import add_command as add_remote
 
     add_remote(sub)   # rig remote
+
+    p = add("export", _export, "write a run's CAN frames as a trace for bus tools (ASC, BLF, candump, TRC, CSV, MF4)",
+            config=False)
+    p.add_argument("log", help="RUN.mcap")
+    p.add_argument("--can", required=True, metavar="OUT",
+                   help="trace file; its suffix picks the format: .asc .blf .log (candump) .trc .csv .mf4")
+    p.add_argument("--from", dest="t_from", type=float, metavar="S", help="from this run time (s; t = 0: tracking starts)")
+    p.add_argument("--to", dest="t_to", type=float, metavar="S", help="up to this run time (s)")
 
     p = add("recover", _recover, "rewrite a log cut short (writer killed) into a readable one", config=False)
     p.add_argument("log", help="damaged RUN.mcap")
@@ -397,6 +409,15 @@ def _review(args: argparse.Namespace) -> int:
         print(f"wrote {args.save}")
     if not (args.save or args.screenshot):
         rerun_convert.open_viewer(args.log)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from logs.can_trace import export_can
+
+    result = export_can(args.log, args.can, args.t_from, args.t_to)
+    print(result.line())
+    _warn_damage(result.damage_line, "export")
     return 0
 
 

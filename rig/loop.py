@@ -110,6 +110,7 @@ class RigLoop:
         self._overruns = 0
         self._finished = False            # the last Command said the controller is done
         self._sensor_wait_s = 0.0
+        self._unlogged_frames: list[CanFrame] = []   # bring-up's and arming's frames: logged with the first cycle's record
 
     # ------------------------------------------------------------------ public
 
@@ -173,6 +174,7 @@ class RigLoop:
             self.clock.wait_until(deadline)
             self.io.trigger(cycle, deadline)
             sample = self.io.collect(cycle, deadline + self.settings.sensor_wait_s)
+            self._unlogged_frames += sample.frames
             fresh = fresh + 1 if sample.fresh_position and self._pressures_fresh(sample) else 0
             self.estimation.observe(deadline - self._t0, sample)
             cycle += 1
@@ -255,6 +257,8 @@ class RigLoop:
                 record.overrun = True
             else:
                 consecutive_overruns = 0
+            if self._unlogged_frames:
+                frames, self._unlogged_frames = [*self._unlogged_frames, *frames], []
             for sink in sinks:
                 sink.write_cycle(record, frames)
             if self.keep_records:
@@ -312,7 +316,7 @@ class RigLoop:
 
     def _log_safe_command(self, state: LoopState) -> None:
         """The frames of the safe command go into the log as one last record (sent = 0)."""
-        frames = self.io.take_frames()
+        frames, self._unlogged_frames = [*self._unlogged_frames, *self.io.take_frames()], []
         if not self.sinks or not frames:
             return
         last = self.records[-1] if self.records else None
