@@ -209,8 +209,7 @@ def replay_frames(trace: Sequence[can.Message], only_ids: frozenset[int] | None)
 
 
 def replay(config: RigConfig, trace_path: str | Path, speed: float = 1.0, only_master: bool = False,
-           stop: StopRequest | None = None, out: TextIO | None = None,
-           sleep: Callable[[float], None] = time.sleep) -> ReplaySummary:
+           stop: StopRequest | None = None, out: TextIO | None = None) -> ReplaySummary:
     """Send the trace's frames on the configured bus with their recorded spacing / speed."""
     out = out or sys.stdout
     if not speed > 0 or math.isinf(speed):
@@ -228,7 +227,7 @@ def replay(config: RigConfig, trace_path: str | Path, speed: float = 1.0, only_m
         print(f"replaying {len(frames)} frames of {trace_path} on {_bus_name(config)} at {speed:g}x"
               + (" (only the rig's)" if only_master else ""), file=out, flush=True)
         with stop_on_signals(stop.request):
-            _send_on_schedule(port, frames, speed, stop, summary, sleep)
+            send_on_schedule(port.send, frames, speed, stop, summary)
             if any(m.arbitration_id in setpoint_ids for m in frames[: summary.frames_sent]):
                 safe = [ValveAmplifier(protocol, None, index).setpoint_frame(0.0, enable=False)
                         for index in range(layout.valve_count)]
@@ -240,11 +239,12 @@ def replay(config: RigConfig, trace_path: str | Path, speed: float = 1.0, only_m
     return summary
 
 
-def _send_on_schedule(port: BusPort, frames: Sequence[can.Message], speed: float, stop: StopRequest,
-                      summary: ReplaySummary, sleep: Callable[[float], None]) -> None:
+def send_on_schedule(send: Callable[[can.Message], object], frames: Sequence[can.Message], speed: float,
+                     stop: StopRequest, summary: ReplaySummary, clock: Callable[[], float] = time.perf_counter,
+                     sleep: Callable[[float], None] = time.sleep) -> None:
+    """Each frame at start + (its timestamp - the first's) / speed; a stall shifts what is left (hold)."""
     if not frames:
         return
-    clock = time.perf_counter
     t0 = frames[0].timestamp
     start = clock() + 0.01
     shift = 0.0
@@ -263,7 +263,7 @@ def _send_on_schedule(port: BusPort, frames: Sequence[can.Message], speed: float
             summary.held_s += late
             late = 0.0
         summary.lateness_s.append(max(late, 0.0))
-        port.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data, dlc=msg.dlc,
+        send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data, dlc=msg.dlc,
                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                               is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch))
         summary.frames_sent += 1

@@ -69,7 +69,7 @@ def test_missing_config_file_is_one_line() -> None:
 def test_bus_without_its_subcommand_is_a_usage_error_on_stderr() -> None:
     done = rig("bus")
     assert done.returncode == 2 and done.stdout == ""
-    assert done.stderr.strip().splitlines()[-1] == "rig bus: error: the following arguments are required: scan"
+    assert done.stderr.strip().splitlines()[-1] == "rig bus: error: the following arguments are required: scan|dump|replay"
 
 
 @pytest.mark.slow
