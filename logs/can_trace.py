@@ -60,7 +60,7 @@ def open_trace_writer(path: str | os.PathLike, channel: str = DEFAULT_CHANNEL) -
     kwargs = {"channel": channel} if suffix == ".log" else {}   # ASC and TRC number their channels (1)
     try:
         return can.Logger(os.fspath(path), **kwargs)
-    except ImportError as exc:   # MF4 without asammdf
+    except (ImportError, NotImplementedError) as exc:   # MF4 without asammdf
         raise TraceError(f"{os.fspath(path)}: writing {TRACE_FORMATS[suffix]} needs asammdf "
                          f"(pip install 'pneumatic-hil-rig[mf4]'): {exc}") from None
     except OSError as exc:
@@ -74,7 +74,7 @@ def read_trace(path: str | os.PathLike) -> Iterator[can.Message]:
         raise FileNotFoundError(f"{os.fspath(path)}: no such trace file")
     try:
         reader = can.LogReader(os.fspath(path))
-    except ImportError as exc:
+    except (ImportError, NotImplementedError) as exc:
         raise TraceError(f"{os.fspath(path)}: reading {TRACE_FORMATS[suffix]} needs asammdf "
                          f"(pip install 'pneumatic-hil-rig[mf4]'): {exc}") from None
     with reader:
@@ -141,9 +141,10 @@ def export_frames(frames: Frames, out: str | os.PathLike, t_from: float | None =
     writer = open_trace_writer(out, channel)
     try:
         try:
-            write = writer.on_message_received
-            for msg in messages(frames, index.tolist()):
-                write(msg)
+            if not _mf4_in_blocks(writer, frames, index):
+                write = writer.on_message_received
+                for msg in messages(frames, index.tolist()):
+                    write(msg)
         finally:
             writer.stop()
     except OSError as exc:   # a full disk: the file holds what was written before
@@ -151,6 +152,46 @@ def export_frames(frames: Frames, out: str | os.PathLike, t_from: float | None =
     stamps = frames.timestamp_s[index]
     return ExportResult(os.fspath(out), len(index), left_out,
                         float(stamps[0]) if len(stamps) else None, float(stamps[-1]) if len(stamps) else None)
+
+
+# python-can's MF4Writer rows, per group: (group index, row dtype's prefix, whether it has data bytes)
+_MF4_GROUPS = ((0, "CAN_DataFrame", True), (1, "CAN_ErrorFrame", True), (2, "CAN_RemoteFrame", False))
+
+
+def _mf4_in_blocks(writer: object, frames: Frames, index: np.ndarray) -> bool:
+    """Fill python-can's MF4Writer with one block per frame kind instead of one row at a time.
+
+    Its on_message_received extends the file by one row per call (17 s of CPU for a minute at
+    1 kHz); here the same rows, in the same groups, columns and time base, go in three calls.
+    False (write frame by frame) for any other writer, or a python-can whose MF4Writer differs.
+    """
+    try:
+        from can.io.mf4 import ERR_DTYPE, RTR_DTYPE, STD_DTYPE, MF4Writer
+    except ImportError:
+        return False
+    if not isinstance(writer, MF4Writer) or not hasattr(writer, "_mdf") or not hasattr(writer, "_start_time"):
+        return False
+    flags = frames.flags[index]
+    kinds = [(flags & (FLAG_ERROR | FLAG_REMOTE)) == 0, (flags & FLAG_ERROR) != 0,
+             ((flags & FLAG_REMOTE) != 0) & ((flags & FLAG_ERROR) == 0)]
+    for (group, name, with_data), dtype, kind in zip(_MF4_GROUPS, (STD_DTYPE, ERR_DTYPE, RTR_DTYPE), kinds, strict=True):
+        rows = index[kind]
+        if not len(rows):
+            continue
+        block = np.zeros(len(rows), dtype=dtype)
+        block[f"{name}.ID"] = frames.arbitration_id[rows]
+        block[f"{name}.IDE"] = (frames.flags[rows] & FLAG_EXTENDED) != 0
+        block[f"{name}.Dir"] = np.where(frames.flags[rows] & FLAG_RX, 0, 1)
+        block[f"{name}.DLC"] = frames.dlc[rows]
+        if with_data:
+            block[f"{name}.DataLength"] = frames.dlc[rows]
+            data, dlc, offset = block[f"{name}.DataBytes"], frames.dlc[rows], frames.offset[rows]
+            for byte in range(int(dlc.max(initial=0))):
+                has = dlc > byte
+                data[has, byte] = frames.data[offset[has] + byte]
+        stamps = frames.timestamp_s[rows] - writer._start_time
+        writer._mdf.extend(group, [(stamps, None), (block, None)])
+    return True
 
 
 def export_can(log: str | os.PathLike, out: str | os.PathLike, t_from: float | None = None,

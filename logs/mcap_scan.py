@@ -175,9 +175,9 @@ class _Scanner:
                 self.chunk_offsets_read.add(pos)
                 self.result.chunks_read += 1
                 self._keep_all(record.records)
-            elif isinstance(record, MessageIndex):
+            elif isinstance(record, _IndexEntries):
                 if last_chunk is not None and record.channel_id in self.cycle_channels:
-                    self.index_counts[last_chunk] = len(record.records)
+                    self.index_counts[last_chunk] = record.count
             elif isinstance(record, Footer):
                 self.result.complete = not self.result.damage and self.data[end : end + len(MAGIC)] == MAGIC
                 return
@@ -208,6 +208,8 @@ class _Scanner:
         try:
             if opcode == Opcode.CHUNK:
                 return _Chunk(pos, _open_chunk(body))
+            if opcode == Opcode.MESSAGE_INDEX:
+                return _index_entries(body)
             if opcode == Opcode.ATTACHMENT:
                 (crc,) = struct.unpack_from("<I", body, len(body) - 4)
                 if crc and zlib.crc32(body[:-4]) != crc:
@@ -332,8 +334,8 @@ class _Scanner:
         if head is None or head[0] != Opcode.MESSAGE_INDEX:
             return None
         try:
-            return len(MessageIndex.read(ReadDataStream(BytesIO(self.data[at + 9 : head[1]]))).records)
-        except Exception:
+            return _index_entries(self.data[at + 9 : head[1]]).count
+        except _Damaged:
             return None
 
     # ---------------------------------------------------------------- bookkeeping
@@ -383,6 +385,24 @@ class _Damaged(Exception):
     """A record that cannot be trusted; the message says why."""
 
 
+@dataclass(frozen=True, slots=True)
+class _IndexEntries:
+    """What the scan needs of a MessageIndex record: its channel and how many messages it indexes."""
+
+    channel_id: int
+    count: int
+
+
+def _index_entries(body: bytes) -> _IndexEntries:
+    """A MessageIndex's channel and entry count (16 bytes an entry), without reading every entry."""
+    if len(body) < 6:
+        raise _Damaged("unreadable message_index record")
+    channel_id, size = struct.unpack_from("<HI", body, 0)
+    if size % 16 or 6 + size > len(body):
+        raise _Damaged("unreadable message_index record")
+    return _IndexEntries(channel_id, size // 16)
+
+
 def _open_chunk(body: bytes) -> list[McapRecord]:
     """The records of a chunk, after its CRC matched; raises _Damaged otherwise."""
     chunk = Chunk.read(ReadDataStream(BytesIO(body)))
@@ -419,7 +439,15 @@ def _chunk_records(raw: bytes) -> Iterator[McapRecord]:
         end = pos + 9 + length
         if end > len(raw):
             raise _Damaged("chunk ends inside a record")
-        reader = _READERS.get(opcode) if opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE) else None
+        if opcode == Opcode.MESSAGE:   # the bulk of a log: unpacked here, not through mcap's stream reader (3x)
+            if length < _MESSAGE_HEAD.size:
+                raise _Damaged("unreadable record inside a chunk")
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(raw, pos + 9)
+            yield Message(channel_id=channel_id, log_time=log_time, data=raw[pos + 9 + _MESSAGE_HEAD.size : end],
+                          publish_time=publish_time, sequence=sequence)
+            pos = end
+            continue
+        reader = _READERS.get(opcode) if opcode in (Opcode.SCHEMA, Opcode.CHANNEL) else None
         if reader is not None:
             try:
                 yield reader(ReadDataStream(BytesIO(raw[pos + 9 : end])), length)
@@ -427,6 +455,8 @@ def _chunk_records(raw: bytes) -> Iterator[McapRecord]:
                 raise _Damaged("unreadable record inside a chunk") from None
         pos = end
 
+
+_MESSAGE_HEAD = struct.Struct("<HIQQ")   # channel id, sequence, log time, publish time; then the data
 
 _READERS: dict[int, Callable[..., McapRecord]] = {
     Opcode.SCHEMA: lambda s, n: Schema.read(s),

@@ -1,8 +1,8 @@
 """A real run log for the trace tests: `rig run`'s own path (rig.run.run) against the emulator's node
-on python-can's `virtual` bus, lockstep, in this process; a bystander adds a remote frame.
+on python-can's `virtual` bus, lockstep, in this process; a bystander adds remote frames.
 
 Only the rig's frames are in the log (it hears its devices' ids): bring-up (NMT, SDO), SYNCs,
-setpoints, heartbeats both ways, the devices' TPDOs, and the remote frame at the encoder's id.
+setpoints, heartbeats both ways, the devices' TPDOs, and remote frames at the encoder's id.
 """
 
 from __future__ import annotations
@@ -39,17 +39,23 @@ def logged_run(log: Path, *sets: str, remote_frame: bool = True) -> RigConfig:
     thread = threading.Thread(target=node.run, args=(stop.is_set,), daemon=True)
     thread.start()
     bystander = can.Bus(**config.can.bus_kwargs())
-    timer = threading.Timer(0.3, lambda: bystander.send(can.Message(arbitration_id=node_params(config).node_ids.encoder
-                                                                    | 0x180, is_remote_frame=True, dlc=0,
-                                                                    is_extended_id=False)))
+    remote = can.Message(arbitration_id=node_params(config).node_ids.encoder | 0x180, is_remote_frame=True, dlc=0,
+                         is_extended_id=False)
+
+    def ask_now_and_then() -> None:   # every 0.1 s: some land while the rig listens, whatever the machine's load
+        while not stop.wait(0.1):
+            bystander.send(remote)
+
+    asker = threading.Thread(target=ask_now_and_then, daemon=True)
     if remote_frame:
-        timer.start()
+        asker.start()
     try:
         outcome = run(config, log_path=log, write_log=True, progress=False)
     finally:
-        timer.cancel()
         stop.set()
         thread.join(5)
+        if remote_frame:
+            asker.join(5)
         node.port.close()
         bystander.shutdown()
     assert outcome.trip is None, outcome.trip

@@ -63,7 +63,7 @@ def test_the_run_log_holds_bring_up_arming_and_a_remote_frame(frames: Frames) ->
     ids = set(frames.arbitration_id.tolist())
     assert {0x000, 0x080, 0x190, 0x230, 0x701, 0x710}.issubset(ids)          # NMT, SYNC, TPDO, RPDO, heartbeats
     assert any(0x600 <= i < 0x680 for i in ids) and any(0x580 <= i < 0x600 for i in ids)   # SDO both ways
-    assert np.count_nonzero(frames.flags & FLAG_REMOTE) == 1
+    assert np.count_nonzero(frames.flags & FLAG_REMOTE) >= 1
 
 
 @pytest.mark.parametrize(("suffix", "timing", "tolerance_s", "direction"), FORMATS)
@@ -75,8 +75,9 @@ def test_every_frame_reads_back_with_id_data_direction_and_time(run_log: Path, f
     back = list(read_trace(out))
     order = _in_time_order(frames)
     if suffix == ".trc":   # python-can's TRC writer has no remote (or error) frames: counted, left out
-        order = order[(frames.flags[order] & (FLAG_REMOTE | FLAG_ERROR)) == 0]
-        assert result.left_out == 1
+        kept = (frames.flags[order] & (FLAG_REMOTE | FLAG_ERROR)) == 0
+        assert result.left_out == np.count_nonzero(~kept) >= 1
+        order = order[kept]
     assert result.frames == len(back) == len(order) > 1500
     assert [m.arbitration_id for m in back] == frames.arbitration_id[order].tolist()
     assert [bytes(m.data) if not m.is_remote_frame else b"" for m in back] == [_payload(frames, i) for i in order]
@@ -121,7 +122,8 @@ def test_from_and_to_select_the_cycles_of_that_run_time(run_log: Path, frames: F
     assert min(m.timestamp for m in back) >= frames.timestamp_s[expected].min() - 1e-6
 
 
-@pytest.mark.parametrize("suffix", [".asc", ".blf", ".log", ".csv"])
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".log", ".csv", pytest.param(
+    ".mf4", marks=pytest.mark.skipif(not HAS_ASAMMDF, reason="MF4 needs asammdf (the mf4 extra)"))])
 def test_error_frames_and_extended_ids_stay_what_they_are(tmp_path: Path, suffix: str) -> None:
     log = tmp_path / "synthetic.mcap"
     write_synthetic_log(InProcessLogWriter, log, n=200)
