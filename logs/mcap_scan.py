@@ -202,7 +202,7 @@ class _Scanner:
             return None
         return opcode, end
 
-    def _parse(self, opcode: int, body: bytes, pos: int) -> McapRecord | _Chunk | None:
+    def _parse(self, opcode: int, body: bytes, pos: int) -> McapRecord | _Chunk | _IndexEntries | None:
         if opcode not in _KNOWN_OPCODES:
             raise _Damaged(f"unknown record type {opcode:#04x}")
         try:
