@@ -239,7 +239,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(handler=_bus_scan)
-    from rig.bus_trace import add_commands as add_bus_trace_commands
+    from rig.bus_trace_cli import add_commands as add_bus_trace_commands
 
     add_bus_trace_commands(bus_sub)   # rig bus dump, rig bus replay
 
