@@ -66,7 +66,7 @@ scenarios:
     realtime: true
     criteria:
       trip: none
-      frames_lost: {min: 50}    # ~0.2 per cycle over the last second of the cosine: counted, not hidden
+      frames_lost: {min: 20}    # ~0.2 per cycle over the last second of the cosine (~210; ~50 at .ci/run's 4 ms)
       max_abs_error_m: {max: 0.01}   # tracks as without the fault (1.7 mm here), 6x room for a loaded machine
 
   - name: frames_lost_while_moving
@@ -86,7 +86,7 @@ scenarios:
     realtime: true
     criteria:
       trip: none
-      frames_lost: {min: 500}
+      frames_lost: {min: 100}   # ~2 per cycle from 1 s on (~2100; ~500 at .ci/run's 4 ms)
       max_abs_error_m: {max: 0.01}   # tracks as without the fault (1.7 mm here), 6x room for a loaded machine
 
   - name: latency_stale_while_moving
