@@ -209,12 +209,13 @@ class CanRig:
             self.nmt.enter_pre_operational(spec.node_id)
         try:
             with sdo_network(self._bus_port().bus, sent=self._tap_sent, received=self._tap) as network:
-                self.bringup = bring_up(network, specs, self.settings.sdo_timeout_s)
+                self.bringup = bring_up(network, specs, self._peer_wait(self.settings.sdo_timeout_s))
         except BringUpError as error:
             raise RigIOError(f"bring-up on {self._bus_name()}: {error}") from None
 
     def _wait_for_devices(self) -> None:
-        deadline = time.perf_counter() + self.settings.boot_timeout_s
+        boot_timeout = self._peer_wait(self.settings.boot_timeout_s)
+        deadline = time.perf_counter() + boot_timeout
         self.heartbeats.start()
         while time.perf_counter() < deadline:
             self.heartbeat.tick()
@@ -224,9 +225,15 @@ class CanRig:
         silent = [f"{role} (node {getattr(self.protocol.node_ids, role):#04x})"
                   for role in self.device_roles if not self._operational(role)]
         raise RigIOError(
-            f"no operational heartbeat within {self.settings.boot_timeout_s:g} s from: {', '.join(silent)} "
+            f"no operational heartbeat within {boot_timeout:g} s from: {', '.join(silent)} "
             f"on {self._bus_name()}"
         )
+
+    def _peer_wait(self, timeout_s: float) -> float:
+        """A bring-up wait (SDO answer, operational heartbeat): in lockstep only a guard against a dead
+        peer, as long as the cycle's (an emulator without real-time priority on a loaded machine answered
+        an SDO after more than 0.3 s, and the heartbeat_silence case failed at bring-up)."""
+        return max(timeout_s, self.settings.lockstep_wait_s) if self.settings.lockstep else timeout_s
 
     def _operational(self, role: str) -> bool:
         return self.heartbeats.status(role).state == NmtState.OPERATIONAL

@@ -89,3 +89,24 @@ def test_a_silent_peer_ends_a_lockstep_run_with_one_line() -> None:
     assert result.trip is not None and result.trip.startswith("devices: peer silent: no answer from encoder"), result.trip
     assert "0.5 s of wall time" in result.trip and "\n" not in result.trip
     assert time.perf_counter() - started < 60.0      # a guard against a hang, not a timing
+
+
+def test_a_slow_sdo_answer_fails_no_lockstep_bring_up() -> None:
+    # devices.sdo_timeout_s (0.3 s) is a real-time figure; in lockstep bring-up waits as long as a cycle does.
+    config = virtual_config(*LOCKSTEP)
+    emulator = Emulator(config)
+    rx = emulator.node.devices["encoder"].sdo.rx_id
+    answer = emulator.node._handlers[rx]
+
+    def slowly(msg):
+        time.sleep(0.5)
+        return answer(msg)
+
+    emulator.node._handlers[rx] = slowly
+    io = build.can_rig(config, SimulatedClock())
+    try:
+        io.configure(0.0)
+        assert io.bringup is not None and "encoder" in io.bringup.identities
+    finally:
+        io.close()
+        emulator.stop()
