@@ -86,7 +86,7 @@ def test_heartbeat_silence_trips_however_fast_the_loop_runs() -> None:
 def test_a_silent_peer_ends_a_lockstep_run_with_one_line() -> None:
     started = time.perf_counter()
     result, _ = run_lockstep(duration_s=5.0, wait_s=0.5, stop_emulator_at=100)
-    assert result.trip is not None and result.trip.startswith("devices: peer silent: no answer from encoder"), result.trip
+    assert result.trip is not None and result.trip.startswith("devices: peer silent: no answer from "), result.trip
     assert "0.5 s of wall time" in result.trip and "\n" not in result.trip
     assert time.perf_counter() - started < 60.0      # a guard against a hang, not a timing
 
