@@ -588,7 +588,29 @@ class RigConfig(_Section):
         if run_s / period > MAX_RUN_CYCLES:
             raise ValueError(f"{key}: {run_s:g} s (with hold_s) at loop.period_s {period:g} s is "
                              f"{run_s / period:.3g} cycles, more than the {MAX_RUN_CYCLES:.0e} a run may hold in memory (about 1 KB each)")
+        self._approach_fits(run_s, period)
         return self
+
+    def _approach_fits(self, run_s: float, period: float) -> None:
+        """The longest approach (across the whole stroke) and the run must fit in what a run may hold;
+        tiny approach limits otherwise make a run that never starts tracking (and fills the memory)."""
+        from controllers.trajectories import JerkLimitedMove
+
+        approach = self.trajectory.approach
+        if not approach.enabled:
+            return
+        half = self.plant.stroke_m / 2.0
+        try:
+            move_s = JerkLimitedMove(-half, half, approach.max_velocity_mps, approach.max_acceleration_mps2,
+                                     approach.max_jerk_mps3).duration_s + approach.settle_s
+        except (ArithmeticError, ValueError):    # limits so small the profile's arithmetic overflows
+            move_s = math.inf
+        if move_s > MAX_RUN_S or (move_s + run_s) / period > MAX_RUN_CYCLES:
+            raise ValueError(f"trajectory.approach: a move across the stroke ({self.plant.stroke_m:g} m) at "
+                             f"max_velocity_mps {approach.max_velocity_mps:g}, max_acceleration_mps2 "
+                             f"{approach.max_acceleration_mps2:g}, max_jerk_mps3 {approach.max_jerk_mps3:g} takes "
+                             f"{move_s:.3g} s: with the run, more than the {MAX_RUN_CYCLES:.0e} cycles a run may "
+                             "hold; raise these limits")
 
     def true_plant(self) -> Plant:
         """The plant the emulator or simulation integrates: plant.* with emulator.plant.* on top."""

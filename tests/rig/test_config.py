@@ -119,6 +119,18 @@ def test_segments_count_towards_the_run_length_limits() -> None:
     assert config.trajectory.length_s() == 3.5
 
 
+@pytest.mark.parametrize("limit", ["max_velocity_mps", "max_acceleration_mps2", "max_jerk_mps3"])
+def test_approach_limits_too_small_for_any_run_are_refused(limit: str) -> None:
+    # trajectory.approach.max_velocity_mps=1e-300 was accepted: the run approached at 1e-300 m/s for ever
+    # (340 000 cycles in 4 min before the checker's SIGINT), never tracking, its records filling the memory.
+    paper = CONFIGS / "paper.yaml"
+    message = error_of([f"trajectory.approach.{limit}=1e-300"], paper)
+    assert message.startswith("trajectory.approach: a move across the stroke (1 m) at ")
+    assert "raise these limits" in message
+    assert load_config(paper, [f"trajectory.approach.{limit}=1e-300", "trajectory.approach.enabled=false"])
+    assert load_config(paper, [f"trajectory.approach.{limit}=1e-3"])   # slow but bounded: still a run
+
+
 def test_the_true_plant_keeps_the_rigs_valve_layout() -> None:
     # It was an internal error in the first cycle (the plant wants two setpoints, the five-port law sends one).
     assert error_of(["emulator.plant.valve.layout=two_three_port"]).startswith(
