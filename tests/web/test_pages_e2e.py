@@ -86,9 +86,9 @@ def test_operator_signs_in_starts_a_run_from_the_form_and_the_live_chart_follows
     job_id = start_from_form(page, 6.0)
     page.wait_for_function("Number(document.getElementById('live-chart').dataset.received) > 0", timeout=120_000)
     first = int(chart_state(page)["received"])
-    time.sleep(1.5)
-    later = int(chart_state(page)["received"])
-    assert later > first, "the live chart's point count did not grow during the run"
+    # Grows while the run goes (50 Hz batches); waited for, not slept on: a loaded machine delays batches.
+    page.wait_for_function(f"Number(document.getElementById('live-chart').dataset.received) > {first}",
+                           timeout=60_000)
     shoot(page, "rig-page-running")
     job = served.wait_for_job_end(job_id)
     assert job["state"] == "succeeded", job
