@@ -50,6 +50,8 @@ scenarios:
   # The ride-through cases allow 0.2 s of stale sensors (safety.stale_cycles 200, its ordinary bound): what
   # they test is the fault, and a stalled CPU (a VM stalls its vCPUs for 1-25 ms, the UML guest up to ~0.2 s)
   # must not decide their verdict. The trip cases keep the config's 10 cycles: a stall only trips them sooner.
+  # The ride-through cases track a 0.45 m cosine: the config's 0.5 m one ends on the soft limit itself, where
+  # a measurement one cycle late on a loaded machine overshoots by 0.2 mm and trips it (CI saw +0.5002 m).
   - name: frames_dropped
     description: every sensor frame is lost from the start; the rig must never command the valve blind
     faults: {drop_rate: 1.0}
@@ -62,7 +64,7 @@ scenarios:
       from 1 s on, one sensor frame in ten is lost (seeded draws); the rig rides through: a lost frame is a
       held measurement, and a trip would need stale_cycles lost in a row
     faults: {drop_rate: 0.1, drop_after_s: 1.0, seed: 3}
-    set: {safety.stale_cycles: 200}
+    set: {safety.stale_cycles: 200, trajectory.amplitude_m: 0.45}
     realtime: true
     criteria:
       trip: none
@@ -82,7 +84,7 @@ scenarios:
       cycle's own answer is counted lost, but it arrives within the next cycle's wait and is taken there
       (one period old, never stale): the rig rides through on measurements one cycle late
     faults: {latency_s: 0.001, latency_after_s: 1.0}
-    set: {safety.stale_cycles: 200}
+    set: {safety.stale_cycles: 200, trajectory.amplitude_m: 0.45}
     realtime: true
     criteria:
       trip: none

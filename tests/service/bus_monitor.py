@@ -1,7 +1,7 @@
 """A bus monitor for the service's system tests and bench: `python -m tests.service.bus_monitor CONFIG`.
 
-Prints one line per valve setpoint frame that disables the amplifier: `SAFE <unix time> <id>` (the wall
-clock is the same inside and outside a network namespace), after a first line `ready`.
+Prints one line per valve setpoint frame that disables the amplifier: `SAFE <unix time> <id>` (the frame's
+kernel receive stamp on the wall clock, which is the same inside and outside a network namespace), after a first line `ready`.
 """
 
 from __future__ import annotations
@@ -14,6 +14,12 @@ import can
 from drivers.protocol import CanProtocol, ControlWord
 from rig.build import node_ids
 from rig.config import load_config
+
+
+def _stamp(frame: can.Message) -> float:
+    """When the frame reached the bus: the kernel's receive stamp (udp_multicast, socketcan), not when this
+    process got round to reading it, which a loaded machine delays past the service's answer."""
+    return frame.timestamp if frame.timestamp > 1e9 else time.time()
 
 
 def main() -> None:
@@ -32,9 +38,9 @@ def main() -> None:
             values = codec.decode(bytes(frame.data))
             on = bool(int(values[codec.index("ControlWord")]) & ControlWord.ENABLE)
             if enabled.get(frame.arbitration_id, False) and not on:
-                print(f"SAFE {time.time():.6f} {frame.arbitration_id:#05x}", flush=True)
+                print(f"SAFE {_stamp(frame):.6f} {frame.arbitration_id:#05x}", flush=True)
             elif on and not enabled.get(frame.arbitration_id, False):
-                print(f"ENABLED {time.time():.6f} {frame.arbitration_id:#05x}", flush=True)
+                print(f"ENABLED {_stamp(frame):.6f} {frame.arbitration_id:#05x}", flush=True)
             enabled[frame.arbitration_id] = on
     except KeyboardInterrupt:
         pass
