@@ -1,11 +1,16 @@
 """CAN traces for bus tools: a run log's frames into ASC, BLF, candump log, TRC, CSV or MF4.
 
-Every format is written by python-can's own writer for it (can.Logger picks it by the file's
-suffix; MF4 needs asammdf, the `mf4` extra). Frames keep their own timestamps (time.time()
-seconds: the receive timestamp of a frame the rig heard, the send time of one it sent, the
-clock of the log's start time), their direction (python-can's is_rx: False for what the rig
-sent) and what they are (error and remote frames as such, where the format has them). Frames
-are written in time order: the text writers clamp a timestamp older than the last one.
+Every format is python-can's (can.Logger picks its writer by the file's suffix; MF4 needs
+asammdf, the `mf4` extra). Frame by frame its writers take 2-5 us a frame, up to 1.3 s for a
+minute at 1 kHz; so the frames go in bulk, in the same bytes: text lines formatted a block of
+frames at a time (logs/trace_text.py) into the writer's file once the writer has written its
+header and first frame, BLF's objects and containers as numpy blocks (logs/trace_blf.py),
+MF4's rows one block per frame kind. Any other writer gets one can.Message at a time
+(write_each). Frames keep their own timestamps (time.time() seconds: the receive timestamp of
+a frame the rig heard, the send time of one it sent, the clock of the log's start time), their
+direction (python-can's is_rx: False for what the rig sent) and what they are (error and
+remote frames as such, where the format has them). Frames are written in time order: the text
+writers clamp a timestamp older than the last one.
 
 Precision per format, as python-can writes them: BLF 1 ns after a start time kept to the
 millisecond; ASC 1 us relative to the first frame (the header's date carries milliseconds);
@@ -23,10 +28,18 @@ from pathlib import Path
 
 import can
 import numpy as np
+from can.io.asc import ASCWriter
+from can.io.blf import BLFWriter
+from can.io.canutils import CanutilsLogWriter
+from can.io.csv import CSVWriter
+from can.io.trc import TRCFileVersion, TRCWriter
 
 from logs.mcap_scan import Damage, LogError
 from logs.reader import Frames, read_run
 from logs.schema import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FLAG_RX
+from logs.trace_blf import BlfBulk
+from logs.trace_blf import matches_python_can as blf_matches_python_can
+from logs.trace_text import asc_lines, candump_lines, csv_lines, trc_lines
 
 TRACE_FORMATS: dict[str, str] = {
     ".asc": "Vector ASC",
@@ -39,6 +52,7 @@ TRACE_FORMATS: dict[str, str] = {
 # Formats whose python-can writer drops these frames (it logs a warning per frame instead).
 _NO_ERROR_OR_REMOTE = frozenset({".trc"})
 DEFAULT_CHANNEL = "can0"   # the interface name a candump log carries (canplayer maps it: vcan0=can0)
+BLOCK_FRAMES = 1 << 16     # frames formatted at a time: the memory a long run's export needs stays bounded
 
 
 class TraceError(ValueError):
@@ -141,10 +155,7 @@ def export_frames(frames: Frames, out: str | os.PathLike, t_from: float | None =
     writer = open_trace_writer(out, channel)
     try:
         try:
-            if not _mf4_in_blocks(writer, frames, index):
-                write = writer.on_message_received
-                for msg in messages(frames, index.tolist()):
-                    write(msg)
+            write_frames(writer, frames, index)
         finally:
             writer.stop()
     except OSError as exc:   # a full disk: the file holds what was written before
@@ -152,6 +163,70 @@ def export_frames(frames: Frames, out: str | os.PathLike, t_from: float | None =
     stamps = frames.timestamp_s[index]
     return ExportResult(os.fspath(out), len(index), left_out,
                         float(stamps[0]) if len(stamps) else None, float(stamps[-1]) if len(stamps) else None)
+
+
+def write_frames(writer: can.io.generic.MessageWriter, frames: Frames, index: np.ndarray) -> None:
+    """The frames `index` (in time order) into a fresh writer: in bulk for the formats this module knows."""
+    if not (_text_in_bulk(writer, frames, index) or _blf_in_bulk(writer, frames, index)
+            or _mf4_in_blocks(writer, frames, index)):
+        write_each(writer, frames, index)
+
+
+def write_each(writer: can.io.generic.MessageWriter, frames: Frames, index: np.ndarray) -> None:
+    """python-can's way: one can.Message at a time through the writer's on_message_received."""
+    write = writer.on_message_received
+    for msg in messages(frames, index.tolist()):
+        write(msg)
+
+
+def _blocks(index: np.ndarray) -> Iterator[np.ndarray]:
+    for start in range(0, len(index), BLOCK_FRAMES):
+        yield index[start : start + BLOCK_FRAMES]
+
+
+def _text_in_bulk(writer: object, frames: Frames, index: np.ndarray) -> bool:
+    """The first frame through python-can's text writer (its header, its start time), the rest here.
+
+    False for any other writer, or a TRC writer of another file version.
+    """
+    if not len(index) or type(writer) not in (ASCWriter, CanutilsLogWriter, TRCWriter, CSVWriter):
+        return False
+    if isinstance(writer, TRCWriter) and writer.file_version != TRCFileVersion.V2_1:
+        return False
+    assert isinstance(writer, ASCWriter | CanutilsLogWriter | TRCWriter | CSVWriter)
+    writer.on_message_received(next(messages(frames, index[:1].tolist())))
+    for rows in _blocks(index[1:]):
+        writer.file.write(_lines(writer, frames, rows))
+    return True
+
+
+def _lines(writer: ASCWriter | CanutilsLogWriter | TRCWriter | CSVWriter, frames: Frames, rows: np.ndarray) -> str:
+    """The lines the writer would write for these frames, from its state after its first frame."""
+    if isinstance(writer, ASCWriter):
+        return asc_lines(frames, rows, writer.started, writer.channel)
+    if isinstance(writer, CanutilsLogWriter):
+        return candump_lines(frames, rows, _candump_channel(writer.channel))
+    if isinstance(writer, TRCWriter):
+        assert writer.first_timestamp is not None
+        lines = trc_lines(frames, rows, writer.first_timestamp, writer.msgnr, writer.channel)
+        writer.msgnr += len(rows)
+        return lines
+    return csv_lines(frames, rows)
+
+
+def _candump_channel(channel: object) -> str:
+    """CanutilsLogWriter's channel column: a number n is written canN."""
+    return f"can{channel}" if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()) else str(channel)
+
+
+def _blf_in_bulk(writer: object, frames: Frames, index: np.ndarray) -> bool:
+    if type(writer) is not BLFWriter or not len(index) or not blf_matches_python_can():
+        return False
+    bulk = BlfBulk(writer, float(frames.timestamp_s[index[0]]))
+    for rows in _blocks(index):
+        bulk.write(frames, rows)
+    bulk.finish()
+    return True
 
 
 # python-can's MF4Writer rows, per group: (group index, row dtype's prefix, whether it has data bytes)
@@ -185,10 +260,7 @@ def _mf4_in_blocks(writer: object, frames: Frames, index: np.ndarray) -> bool:
         block[f"{name}.DLC"] = frames.dlc[rows]
         if with_data:
             block[f"{name}.DataLength"] = frames.dlc[rows]
-            data, dlc, offset = block[f"{name}.DataBytes"], frames.dlc[rows], frames.offset[rows]
-            for byte in range(int(dlc.max(initial=0))):
-                has = dlc > byte
-                data[has, byte] = frames.data[offset[has] + byte]
+            block[f"{name}.DataBytes"] = frames.payload_matrix(rows, block[f"{name}.DataBytes"].shape[1])
         stamps = frames.timestamp_s[rows] - writer._start_time
         writer._mdf.extend(group, [(stamps, None), (block, None)])
     return True

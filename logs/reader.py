@@ -57,6 +57,15 @@ class Frames:
     def __len__(self) -> int:
         return len(self.cycle)
 
+    def payload_matrix(self, rows: np.ndarray, width: int) -> np.ndarray:
+        """The data of the frames `rows`, one row each of `width` bytes: zero-padded, cut at width."""
+        matrix = np.zeros((len(rows), width), dtype=np.uint8)
+        dlc, offset = self.dlc[rows], self.offset[rows]
+        for byte in range(min(int(dlc.max(initial=0)), width)):
+            has = dlc > byte
+            matrix[has, byte] = self.data[offset[has] + byte]
+        return matrix
+
     def to_can_frames(self) -> list[CanFrame]:
         raw = self.data.tobytes()
         return [

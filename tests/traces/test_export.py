@@ -21,7 +21,6 @@ from logs.schema import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FLAG_RX
 from logs.writer import InProcessLogWriter
 from rig.cli import EXIT_OK, EXIT_USER_ERROR, main
 from tests.logs.conftest import write_synthetic_log
-from tests.traces.logged_run import logged_run
 
 HAS_ASAMMDF = importlib.util.find_spec("asammdf") is not None
 # (suffix, timestamps compared absolute or relative to the first frame, tolerance s, keeps direction)
@@ -36,18 +35,6 @@ FORMATS = [
     pytest.param(".mf4", "absolute", 1e-6, True,
                  marks=pytest.mark.skipif(not HAS_ASAMMDF, reason="MF4 needs asammdf (the mf4 extra)")),
 ]
-
-
-@pytest.fixture(scope="module")
-def run_log(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("traces") / "run.mcap"
-    logged_run(path)
-    return path
-
-
-@pytest.fixture(scope="module")
-def frames(run_log: Path) -> Frames:
-    return read_run(run_log).frames
 
 
 def _in_time_order(frames: Frames) -> np.ndarray:
