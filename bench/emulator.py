@@ -21,6 +21,10 @@ The emulator asks for SCHED_FIFO on its CPU by itself (`rig emulate` does by
 default); the client gets SCHED_FIFO 50 on the other CPU (chrt/taskset, as the
 rig's loop would), unless --no-rt. Both receive only the ids they listen to.
 
+After the ready line (--ready-trials, udp): an independent python-can master (tests/system/ready_master.py)
+started the moment `rig emulate` says ready, on a quiet machine and right after a CPU-heavy step; the
+share of its SYNCs answered by the encoder and the pressures per 0.5 s.
+
 Foreign traffic (--foreign, on by default): a third process sends random
 standard frames of ids nobody here uses, at 1k-8k frames/s, while the client
 runs 1 kHz; the table gives the share of SYNCs answered within 0.8 ms.
@@ -33,6 +37,7 @@ import json
 import os
 import subprocess
 from contextlib import ExitStack
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -260,6 +265,58 @@ def print_tables(transport: str, realtime: dict, lockstep: dict, bare: dict | No
     print(f"{realtime['ready']}")
 
 
+READY_SYNCS = 2000
+READY_WINDOW = 500      # SYNCs at 1 kHz: 0.5 s
+READY_CONDITIONS = (("quiet", 0.0, False), ("after CPU-heavy 4 s", 4.0, False), ("during CPU-heavy 4 s", 4.0, True))
+
+
+@dataclass(frozen=True)
+class ReadyTrial:
+    condition: str
+    ready_s: float          # start-up to the ready line (wall)
+    warm_up: str            # what the ready line says of the warm-up
+    rates: list[float]      # % of SYNCs answered by the encoder and the pressures, per 0.5 s after ready
+    stale: int              # SYNCs the emulator found too stale to answer (its summary)
+    latency_us: tuple[float, float, float]   # SYNC -> both answers: max of the first 100, p99 of 0-0.5 s, of the last 0.5 s
+
+
+def ready_trials(ns, trials: int) -> list[ReadyTrial]:
+    """Each condition `trials` times, interleaved (a slow spell of the machine spreads over all of them)."""
+    import re
+
+    from tests.system.ready_master import answers_after_ready
+
+    rows = []
+    for _ in range(trials):
+        for condition, heavy_s, during in READY_CONDITIONS:
+            got = answers_after_ready(ns, syncs=READY_SYNCS, heavy_s=heavy_s, during=during)
+            both = got.answered()
+            rates = [100.0 * sum(both[i : i + READY_WINDOW]) / READY_WINDOW for i in range(0, READY_SYNCS, READY_WINDOW)]
+            warm = re.search(r"warmed up in ([0-9.]+ s)", got.output)
+            stale = re.search(r"(\d+) too stale to answer", got.output)
+            us = [x * 1e6 if x is not None else float("inf") for x in got.latency_s]
+            latency = (max(us[:100]), percentile(us[:READY_WINDOW], 0.99), percentile(us[-READY_WINDOW:], 0.99))
+            rows.append(ReadyTrial(condition, got.ready_s, warm.group(1) if warm else "-", rates,
+                                   int(stale.group(1)) if stale else -1, latency))
+    return rows
+
+
+def print_ready(rows: list[ReadyTrial]) -> None:
+    windows = "".join(f" {f'{i * 0.5:.1f}-{(i + 1) * 0.5:.1f} s':>10}" for i in range(READY_SYNCS // READY_WINDOW))
+    print("\nSYNCs answered (encoder and pressures) per 0.5 s after the ready line, master at SCHED_FIFO sending "
+          "SYNC + valve setpoint (piston moving) at 1 kHz; latency SYNC -> both answers (inf: one missing):")
+    print(f"{'trial':<26}{'to ready s':>11}{'warm-up':>9}{windows}{'first 1000':>11}{'stale':>6}"
+          f"{'max us 1-100':>13}{'p99 us first':>13}{'p99 us last':>12}")
+    for k, row in enumerate(rows, 1):
+        first = (row.rates[0] + row.rates[1]) / 2
+        print(f"{f'{k} {row.condition}':<26}{row.ready_s:>11.2f}{row.warm_up:>9}"
+              + "".join(f" {rate:9.1f}%" for rate in row.rates) + f"{first:>10.1f}%{row.stale:>6d}"
+              + f"{row.latency_us[0]:>13.0f}{row.latency_us[1]:>13.0f}{row.latency_us[2]:>12.0f}")
+    for condition, _, _ in READY_CONDITIONS:
+        times = sorted(row.ready_s for row in rows if row.condition == condition)
+        print(f"median start-up to ready, {condition}: {times[len(times) // 2]:.2f} s over {len(times)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--transport", choices=["udp", "vcan"], default="udp")
@@ -267,9 +324,16 @@ def main() -> None:
     parser.add_argument("--no-rt", action="store_true", help="emulator and client at normal priority")
     parser.add_argument("--no-foreign", action="store_true", help="skip the foreign-traffic curve")
     parser.add_argument("--foreign-seconds", type=float, default=4.0, help="length of each foreign-traffic run")
+    parser.add_argument("--ready-trials", type=int, default=3,
+                        help="trials per condition of the answer rate after the ready line (udp; 0 skips)")
+    parser.add_argument("--only-ready", action="store_true", help="only the answer rate after the ready line (udp)")
     args = parser.parse_args()
     rt = not args.no_rt
-    curve = None
+    curve = ready = None
+    if args.only_ready:
+        with network_namespace("hilbench") as ns:
+            print_ready(ready_trials(ns, max(1, args.ready_trials)))
+        return
     with ExitStack() as stack:
         if args.transport == "udp":
             ns = stack.enter_context(network_namespace("hilbench"))
@@ -285,9 +349,13 @@ def main() -> None:
         lockstep = run_case(popen, run, config, settings, min(args.seconds, 5.0), lockstep=True, rt=rt)
         if not args.no_foreign:
             curve = foreign_curve(popen, run, config, settings, args.foreign_seconds, rt)
+        if args.transport == "udp" and args.ready_trials > 0:
+            ready = ready_trials(ns, args.ready_trials)
     print_tables(args.transport, realtime, lockstep, bare)
     if curve is not None:
         print_foreign(curve)
+    if ready is not None:
+        print_ready(ready)
 
 
 if __name__ == "__main__":

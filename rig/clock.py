@@ -230,6 +230,14 @@ def apply_realtime(
     return report
 
 
+def settle_gc(report: RealtimeReport) -> None:
+    """After warm-up work done under apply_realtime: its garbage collected now, and (frozen) what it left
+    alive moved out of the collector's view too, so the first collections of the real work stay short."""
+    gc.collect()
+    if report.gc_mode == "frozen":
+        gc.freeze()
+
+
 def release_realtime(report: RealtimeReport) -> None:
     """Back to how the process ran before apply_realtime (a library caller's process goes on)."""
     if report.gc_mode == "disabled":

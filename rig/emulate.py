@@ -3,7 +3,9 @@
 The config's true plant (plant.* with emulator.plant.* on top), sensors and
 faults become plain parameter objects here; plant_emulator.node never sees
 the config. One line when ready, one line of summary at the end; SIGINT,
-SIGTERM and --duration end it with exit code 0.
+SIGTERM and --duration end it with exit code 0. "Ready" means at steady state: before the line, with
+real time claimed, a short rehearsed session (rig.emulate_warmup, bounded; the line says how long it
+took) has paid every first-call cost of a cycle, and its garbage is collected before the GC is frozen.
 """
 
 from __future__ import annotations
@@ -22,8 +24,9 @@ from plant_emulator.plant import Plant
 from plant_emulator.sensors import SensorModel
 from rig import build
 from rig import config as cfg
-from rig.clock import release_realtime
+from rig.clock import release_realtime, settle_gc
 from rig.config import ConfigError
+from rig.emulate_warmup import rehearse
 from rig.loop import StopRequest
 from rig.process import claim_realtime, stop_on_signals, warm_up_plant
 
@@ -96,10 +99,13 @@ def emulate(config: cfg.RigConfig, duration_s: float | None = None, out: TextIO 
         granted = claim_realtime(config.loop.realtime, "emulator", lockstep=config.loop.lockstep)
         for note in granted.notes:
             print(f"warning: {note}", file=sys.stderr, flush=True)
+        warm_up = rehearse(params, build_plant(config), build_sensors(config))   # at the priority it serves at
+        settle_gc(granted)
         stop = StopRequest()
         with stop_on_signals(stop.request):
             node.start()
-            print(_ready_line(config, params) + f"; real time: {granted.granted()}", file=out, flush=True)
+            print(_ready_line(config, params) + f"; real time: {granted.granted()}; {warm_up.describe()}",
+                  file=out, flush=True)
             node.run(should_stop=lambda: stop.reason is not None, duration_s=duration_s)
         print(f"emulator stopped ({stop.reason or 'duration'}): {node.summary()}", file=out, flush=True)
     finally:
