@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import datetime as dt
+import itertools
 import tempfile
 import threading
 import time
@@ -32,6 +33,8 @@ from tests.service.server import ROOT, start_service, wait_job
 from tests.system.rig_processes import run_rig
 
 ENDED = ("succeeded", "failed", "error", "cancelled", "interrupted", "expired")
+STAGES = ("POST -> handler", "handler -> signal sent", "signal -> disable frame", "frame -> child says safe",
+          "child says safe -> answer")
 
 
 def pct(values: list[float], q: float) -> float:
@@ -45,6 +48,7 @@ def ms(value: float) -> str:
 def estop_latency(tries: int) -> None:
     to_frame: list[float] = []
     to_answer: list[float] = []
+    stages: dict[str, list[float]] = {k: [] for k in STAGES}
     late_answers = 0
     with tempfile.TemporaryDirectory() as tmp, network_namespace() as ns, \
             rig_service(ns, Path(tmp)) as (service, monitor):
@@ -65,6 +69,10 @@ def estop_latency(tries: int) -> None:
             assert answer.status_code == 200 and safe is not None, answer.text
             to_frame.append(safe - asked)
             to_answer.append(answered - asked)
+            timing = answer.json()["timing"][0]
+            marks = (asked, answer.json()["received_at"], timing["signalled_at"], safe, timing["safe_at"], answered)
+            for name, (a, b) in zip(STAGES, itertools.pairwise(marks), strict=True):
+                stages[name].append(b - a)
             late_answers += safe > answered
             wait_job(operator, job["id"], ENDED)
             if i % 2:
@@ -74,6 +82,9 @@ def estop_latency(tries: int) -> None:
     print(f"{'POST -> disable frame on the bus':<34}{ms(pct(to_frame, 50))} {ms(pct(to_frame, 99))} {ms(max(to_frame))}")
     print(f"{'POST -> answer':<34}{ms(pct(to_answer, 50))} {ms(pct(to_answer, 99))} {ms(max(to_answer))}")
     print(f"answers that came before the frame: {late_answers} (must be 0); goal p99 <= 20 ms")
+    print("where the time goes (consecutive stages; the frame's time is the monitor's kernel receive stamp):")
+    for name, values in stages.items():
+        print(f"  {name:<32}{ms(pct(values, 50))} {ms(pct(values, 99))} {ms(max(values))}")
 
 
 async def _hammer(url: str, token: str, clients: int, seconds: float) -> dict[str, tuple[list[float], int]]:

@@ -30,8 +30,8 @@ from rig.service import auth
 from rig.service.jobs import JobRequest, moves_rig, prepare
 from rig.service.live import LiveHub
 from rig.service.pages_api import add_page_routes
-from rig.service.scheduler import ACTIVE, FINAL, Scheduler, Settings
-from rig.service.store import Artifact, Audit, Figure, Job, Token, open_store, utcnow
+from rig.service.scheduler import ACTIVE, EVENTS_KEPT, FINAL, Scheduler, Settings, stop_timing
+from rig.service.store import Artifact, Audit, Figure, Job, JobEvent, Token, open_store, utcnow
 
 WEB = Path(__file__).resolve().parent / "web"
 MAX_BODY_BYTES = 1 << 20
@@ -245,12 +245,14 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
 
     @app.post("/api/rig/estop", tags=["rig"])
     def estop(request: Request, caller: Caller = Authed) -> dict[str, Any]:
-        """Whatever runs, at once; answered after the safe command is on the bus. Latches a fault."""
-        started = time.perf_counter()
+        """Whatever runs, at once; answered after the safe command is on the bus. Latches a fault.
+        `timing`: when the request reached the handler, each job's signal and its word that the valve is safe."""
+        started, received_at = time.perf_counter(), time.time()
         reason = f"e-stop by {caller.name}"
         answer = scheduler.estop_all(reason)
         scheduler.latch_fault(reason)
         answer["answered_after_s"] = time.perf_counter() - started
+        answer["received_at"] = received_at
         request.state.audit_detail = json.dumps(answer)
         return answer
 
@@ -292,7 +294,8 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
             with sessions() as session:
                 job = Job(kind=prepared.kind, state="queued", priority=body.priority, moves_rig=prepared.moves_rig,
                           owner=caller.name, request=stored, config_name=prepared.config_name,
-                          config_yaml=prepared.config_yaml, version=version, queue_timeout_s=body.queue_timeout_s,
+                          config_yaml=prepared.config_yaml, controller=prepared.controller, version=version,
+                          queue_timeout_s=body.queue_timeout_s,
                           max_duration_s=prepared.max_duration_s)
                 session.add(job)
                 session.commit()
@@ -306,9 +309,13 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
     @app.get("/api/jobs", tags=["jobs"])
     def jobs(caller: Caller = Authed, kind: str | None = None, state: str | None = None,
              since: dt.datetime | None = None, until: dt.datetime | None = None, config: str | None = None,
+             controller: str | None = None, owner: str | None = None,
+             order: str = Query("newest", pattern="^(newest|oldest)$"),
              limit: int = Query(50, ge=1, le=PAGE_MAX), cursor: int | None = Query(None, ge=1)) -> dict[str, Any]:
-        """Newest first; `next_cursor` pages on."""
-        query = select(Job).order_by(Job.id.desc()).limit(limit + 1)
+        """Newest first (order=oldest: in submission order); `next_cursor` pages on. `controller` is the
+        job list's (`eq16`, `eq16 + observer`); `state`: comma-separated."""
+        newest = order == "newest"
+        query = select(Job).order_by(Job.id.desc() if newest else Job.id).limit(limit + 1)
         if kind:
             query = query.where(Job.kind == kind)
         if state:
@@ -319,8 +326,12 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
             query = query.where(Job.submitted_at < _naive(until))
         if config:
             query = query.where(Job.config_name == config)
+        if controller:
+            query = query.where(Job.controller == controller)
+        if owner:
+            query = query.where(Job.owner == owner)
         if cursor:
-            query = query.where(Job.id < cursor)
+            query = query.where(Job.id < cursor if newest else Job.id > cursor)
         with sessions() as session:
             rows = session.scalars(query).all()
             page = [_job_json(session, job, full=False, artifacts=False) for job in rows[:limit]]
@@ -330,6 +341,24 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
     def job(job_id: int, caller: Caller = Authed) -> dict[str, Any]:
         with sessions() as session:
             return _job_json(session, _job(session, job_id), full=True)
+
+    @app.get("/api/jobs/{job_id}/events", tags=["jobs"])
+    def job_events(job_id: int, caller: Caller = Authed, level: str | None = None,
+                   limit: int = Query(500, ge=1, le=EVENTS_KEPT + 1),
+                   after: int | None = Query(None, ge=0)) -> dict[str, Any]:
+        """What the job's loop and the service said, in order (trips, states, warnings, stop, safe, end);
+        `after` (an event id) pages on. `level`: comma-separated (info, warning, error)."""
+        query = select(JobEvent).where(JobEvent.job_id == job_id).order_by(JobEvent.id).limit(limit)
+        if level:
+            query = query.where(JobEvent.level.in_(level.split(",")))
+        if after is not None:
+            query = query.where(JobEvent.id > after)
+        with sessions() as session:
+            _job(session, job_id)
+            rows = session.scalars(query).all()
+        return {"events": [{"id": r.id, "at": _iso(r.at), "t_s": r.t_s, "level": r.level, "kind": r.kind,
+                            "message": r.message} for r in rows],
+                "next_after": rows[-1].id if len(rows) == limit else None}
 
     @app.get("/api/jobs/{job_id}/artifacts/{name:path}", tags=["jobs"])
     def artifact(job_id: int, name: str, caller: Caller = Authed) -> FileResponse:
@@ -347,6 +376,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
     @app.post("/api/jobs/{job_id}/cancel", tags=["jobs"])
     def cancel(job_id: int, request: Request, caller: Caller = Authed) -> dict[str, Any]:
         """Queued: removed. Running: the e-stop path, answered after the safe command is on the bus."""
+        received_at = time.time()
         with sessions() as session:
             row = _job(session, job_id)
             if row.owner != caller.name:
@@ -361,7 +391,8 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
         child = scheduler.child_of(job_id)
         started = time.perf_counter()
         safe = scheduler.estop_job(child, f"cancelled by {caller.name}") if child else True
-        answer = {"id": job_id, "state": "cancelling", "safe": safe, "answered_after_s": time.perf_counter() - started}
+        answer = {"id": job_id, "state": "cancelling", "safe": safe, "answered_after_s": time.perf_counter() - started,
+                  "received_at": received_at, "timing": [stop_timing(child)] if child else []}
         request.state.audit_detail = json.dumps(answer)
         return answer
 
@@ -411,17 +442,25 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
 
     @app.get("/api/figures", tags=["history"])
     def figures(key: str, caller: Caller = Authed, kind: str | None = None, case: str | None = None,
+                config: str | None = None, controller: str | None = None,
                 limit: int = Query(100, ge=1, le=10_000)) -> dict[str, Any]:
-        """One figure across jobs, oldest first (the newest `limit` of them)."""
-        query = select(Figure).where(Figure.key == key).order_by(Figure.at.desc(), Figure.id.desc()).limit(limit)
+        """One figure across jobs, oldest first (the newest `limit` of them); `config` and `controller`
+        keep the jobs that ran that config file or that law (a trend compares like with like)."""
+        query = (select(Figure, Job.config_name, Job.controller).join(Job, Job.id == Figure.job_id)
+                 .where(Figure.key == key).order_by(Figure.at.desc(), Figure.id.desc()).limit(limit))
         if kind:
             query = query.where(Figure.kind == kind)
         if case is not None:
             query = query.where(Figure.case == case)
+        if config:
+            query = query.where(Job.config_name == config)
+        if controller:
+            query = query.where(Job.controller == controller)
         with sessions() as session:
-            rows = list(reversed(session.scalars(query).all()))
+            rows = list(reversed(session.execute(query).all()))
         return {"key": key, "points": [{"job": r.job_id, "kind": r.kind, "case": r.case, "value": r.value,
-                                        "at": _iso(r.at)} for r in rows]}
+                                        "at": _iso(r.at), "config": config_name, "controller": law}
+                                       for r, config_name, law in rows]}
 
     @app.get("/api/tokens", tags=["admin"])
     def tokens(caller: Caller = Authed) -> dict[str, Any]:
@@ -483,7 +522,8 @@ def _job_json(session, job: Job, full: bool, artifacts: bool = True) -> dict[str
         "id": job.id, "kind": job.kind, "state": job.state, "priority": job.priority, "moves_rig": job.moves_rig,
         "owner": job.owner, "submitted_at": _iso(job.submitted_at), "started_at": _iso(job.started_at),
         "ended_at": _iso(job.ended_at), "request": request, "overrides": request.get("set", []),
-        "config": job.config_name, "version": job.version, "summary": job.summary, "verdicts": job.verdicts,
+        "config": job.config_name, "controller": job.controller, "version": job.version, "summary": job.summary,
+        "verdicts": job.verdicts,
         "trip": job.trip, "reason": job.reason, "question": job.question, "exit_code": job.exit_code,
         "queue_timeout_s": job.queue_timeout_s, "max_duration_s": job.max_duration_s,
     }

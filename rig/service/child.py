@@ -31,6 +31,7 @@ from typing import Any
 from logs.record import CanFrame, CycleRecord, Event, LoopState, LoopStats
 
 PR_SET_PDEATHSIG = 1
+SIDE_JOB_NICE = 10           # a job that does not move the rig (simulate, a plan in simulation or on the emulator)
 LIVE_SAMPLE_HZ = 50.0        # cycles reach the clients at most this often
 LIVE_BATCH_S = 0.1           # samples travel in batches this long
 PIPE_ATOMIC_BYTES = 4096     # POSIX PIPE_BUF: a write this small is whole or not at all
@@ -275,6 +276,8 @@ def main(argv: list[str] | None = None) -> int:
     die_with_parent(args.parent)
     job_dir = Path(args.job_dir)
     spec = json.loads((job_dir / "spec.json").read_text())
+    if not spec.get("moves_rig", True):
+        os.nice(SIDE_JOB_NICE)   # its SCHED_OTHER work yields to the service and the rig's loop
     link = Link(args.live_fd, args.control_fd)
     threading.Thread(target=link.watch_commands, name="service-commands", daemon=True).start()
     link.live({"type": "state", "state": "running"})

@@ -84,6 +84,14 @@ class Prepared:
     plan_text: str | None = None     # test: the plan as the child will read it (config path made absolute)
     cases: list[str] = field(default_factory=list)
     overrides: list[str] = field(default_factory=list)   # test: every case's, the service's bus last (target rig)
+    controller: str = ""             # the law and its friction compensation, as the job list shows it
+
+
+def controller_of(config: RigConfig) -> str:
+    """`eq16`, `eq24 + paper`, `eq16 + observer`: what the history is filtered and read by."""
+    law = config.controller
+    compensation = law.friction_compensation
+    return law.name + (f" + {'paper' if compensation is True else compensation}" if compensation else "")
 
 
 def moves_rig(request: BaseModel) -> bool:
@@ -111,7 +119,7 @@ def prepare(request: BaseModel, config_path: Path, workdir: Path) -> Prepared:
     if isinstance(request, SimulateRequest):
         config = load_config(config_path, request.set)
         return Prepared("simulate", False, request.model_dump(), config_to_yaml(config), str(config_path),
-                        request.max_duration_s)
+                        request.max_duration_s, controller=controller_of(config))
     if isinstance(request, TestRequest):
         return _prepare_test(request, config_path, workdir)
     assert isinstance(request, CommissionRequest)
@@ -127,7 +135,8 @@ def _prepare_run(request: RunRequest, config_path: Path) -> Prepared:
     check_run_length(config, duration_s)
     length = build.loop_settings(config, build.trajectory(config), duration_s).duration_s
     limit = request.max_duration_s or length + DURATION_MARGIN_S
-    return Prepared("run", True, request.model_dump(), config_to_yaml(config), str(config_path), limit)
+    return Prepared("run", True, request.model_dump(), config_to_yaml(config), str(config_path), limit,
+                    controller=controller_of(config))
 
 
 def _prepare_commission(request: CommissionRequest, config_path: Path) -> Prepared:
@@ -139,7 +148,7 @@ def _prepare_commission(request: CommissionRequest, config_path: Path) -> Prepar
     steps = len(STEPS) if request.step == "all" else 1
     limit = request.max_duration_s or steps * COMMISSION_STEP_LIMIT_S
     return Prepared("commission", not request.sim, request.model_dump(), config_to_yaml(config), str(config_path),
-                    limit)
+                    limit, controller=controller_of(config))
 
 
 def _prepare_test(request: TestRequest, config_path: Path, workdir: Path) -> Prepared:
@@ -182,9 +191,13 @@ def _prepare_test(request: TestRequest, config_path: Path, workdir: Path) -> Pre
     limit = request.max_duration_s
     if limit is None and request.target == "rig":
         limit = sum(_case_length(c) + DURATION_MARGIN_S for c in cases)
-    return Prepared("test", request.target == "rig", request.model_dump(), config_to_yaml(base_config),
+    stored = request.model_dump()
+    # Real-time cases on the emulator run their loop and emulator at SCHED_FIFO on the rig's CPUs: such a
+    # job runs alone, never beside a rig job (whose loop they would delay), as `rig test` runs them.
+    stored["_realtime"] = request.target == "emulator" and any(c.realtime for c in cases)
+    return Prepared("test", request.target == "rig", stored, config_to_yaml(base_config),
                     data["config"], limit, plan_text=yaml.safe_dump(data, sort_keys=False),
-                    cases=[c.name for c in cases], overrides=overrides)
+                    cases=[c.name for c in cases], overrides=overrides, controller=controller_of(base_config))
 
 
 def _case_length(case) -> float:

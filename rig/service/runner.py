@@ -24,6 +24,7 @@ class ChildJob:
     process: subprocess.Popen
     live_fd: int
     control_fd: int
+    realtime: bool = False             # runs SCHED_FIFO processes (a rig job, or real-time cases on the emulator)
     started: float = field(default_factory=time.monotonic)
     safe: threading.Event = field(default_factory=threading.Event)
     result: dict[str, Any] | None = None
@@ -31,6 +32,11 @@ class ChildJob:
     asked_at: float | None = None
     log_path: str | None = None
     stop_reason: str | None = None     # why the service stopped it (cancel, e-stop, time limit)
+    signalled_at: float | None = None  # wall clock of the first e-stop signal, and of the child's `safe`
+    safe_at: float | None = None
+    events: list[dict[str, Any]] = field(default_factory=list)   # heard, not yet stored
+    events_kept: int = 0
+    events_not_kept: int = 0
     _buffers: dict[int, bytes] = field(default_factory=dict)
 
     @property
@@ -64,6 +70,8 @@ class ChildJob:
             self.stop_reason = reason
         try:
             os.killpg(self.process.pid, signal.SIGTERM)
+            if self.signalled_at is None:
+                self.signalled_at = time.time()
         except ProcessLookupError:
             pass
 

@@ -6,7 +6,8 @@
 
 Jobs that move the rig run one at a time, in the order priority (highest first) then submission
 time; the others (simulate, a plan on the emulator or in simulation) run beside them, one at a time
-too, in their own child process. State that matters is in the store before it is acted on, so a
+too, in their own child process at nice 10 — except a plan with real-time cases on the emulator,
+whose SCHED_FIFO loop and emulator would delay the rig's loop: it runs alone. State that matters is in the store before it is acted on, so a
 service killed at any moment restarts knowing which job was running (it becomes `interrupted`, its
 log recovered) and which were queued (they stay queued; nothing re-runs by itself).
 """
@@ -30,7 +31,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from rig.service.live import LiveHub
 from rig.service.runner import ChildJob, start_child, wait_gone
-from rig.service.store import Artifact, Figure, Job, RigState, utcnow
+from rig.service.store import Artifact, Figure, Job, JobEvent, RigState, utcnow
 
 log = logging.getLogger("rig.service")
 
@@ -40,6 +41,7 @@ TICK_S = 0.05                      # the children's pipes are read at least this
 HOUSEKEEPING_S = 0.5               # leases, queue timeouts, limits, the next job: this often, or when woken
 SAFE_ANSWER_TIMEOUT_S = 10.0
 KILL_AFTER_S = 15.0                # a child that has not ended this long after its e-stop is killed
+EVENTS_KEPT = 2000                 # per job: an overrun storm must not fill the database (the log has them all)
 
 
 @dataclass
@@ -64,8 +66,9 @@ class Scheduler:
         self.online = False            # the last health check saw the devices
         self.health_line = "not checked yet" if settings.health_checks else "no rig attached (rig serve --no-rig)"
         self.health_at: float | None = None
-        self._health_due = True
+        self._health_due: str | None = "full"   # "full": bus scan and sensor check; "scan": the scan only
         self._lock = threading.RLock()
+        self._events_lock = threading.Lock()
         self._wake = threading.Event()
         self._woken = True
         self._stopping = threading.Event()
@@ -166,7 +169,7 @@ class Scheduler:
             row = self._rig_row(session)
             was, row.fault = row.fault, None
             session.commit()
-        self._health_due = True
+        self._health_due = "full"
         self.wake()
         return was
 
@@ -220,9 +223,14 @@ class Scheduler:
 
     # ------------------------------------------------------------ stop and ask
 
+    def _stop(self, child: ChildJob, reason: str) -> None:
+        if child.stop_reason is None:   # noted before the signal: the child's `safe` cannot come first
+            self._note(child, "warning", "stop", f"stop requested: {reason}")
+        child.estop(reason)
+
     def estop_job(self, child: ChildJob, reason: str, timeout_s: float = SAFE_ANSWER_TIMEOUT_S) -> bool:
         """E-stop one child; True once it said the safe command is on the bus (or it has ended)."""
-        child.estop(reason)
+        self._stop(child, reason)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if child.safe.wait(0.005) or child.process.poll() is not None:
@@ -232,9 +240,10 @@ class Scheduler:
     def estop_all(self, reason: str) -> dict[str, Any]:
         children = self._children()
         for child in children:
-            child.estop(reason)
+            self._stop(child, reason)
         safe = [self.estop_job(child, reason) for child in children]
-        return {"stopped": [c.job_id for c in children], "safe": all(safe)}
+        return {"stopped": [c.job_id for c in children], "safe": all(safe),
+                "timing": [stop_timing(c) for c in children]}
 
     def child_of(self, job_id: int) -> ChildJob | None:
         return next((c for c in self._children() if c.job_id == job_id), None)
@@ -257,8 +266,11 @@ class Scheduler:
                         self._selector.unregister(key.fd)
                     elif which == "live":
                         self.hub.publish(child.job_id, message)
+                        if message.get("type") == "event":
+                            self._hear(child, message)
                     else:
                         self._on_control(child, message)
+        self._store_events()
         for child in self._children():
             if child.process.poll() is not None and not self._open_fds(child):
                 self._finish(child)
@@ -270,9 +282,10 @@ class Scheduler:
     def _on_control(self, child: ChildJob, message: dict[str, Any]) -> None:
         kind = message["type"]
         if kind == "safe":
+            at = message.get("at")
+            child.safe_at = float(at) if isinstance(at, (int, float)) else time.time()
             child.safe.set()
-            self.hub.publish(child.job_id, {"type": "event", "level": "info", "kind": "safe",
-                                            "message": f"valve safe ({message.get('why', '')})"})
+            self._note(child, "info", "safe", f"valve safe ({message.get('why', '')})")
         elif kind == "log":
             child.log_path = message["path"]
             self._update(child.job_id, log_path=message["path"])
@@ -285,6 +298,37 @@ class Scheduler:
             self._publish_state(child.job_id, "running")
         elif kind == "result":
             child.result = message
+
+    def _note(self, child: ChildJob, level: str, kind: str, message: str) -> None:
+        """An event of the service's own about a job: to its live stream and its stored events."""
+        event = {"type": "event", "level": level, "kind": kind, "message": message}
+        self.hub.publish(child.job_id, event)
+        self._hear(child, event)
+
+    def _hear(self, child: ChildJob, message: dict[str, Any], always: bool = False) -> None:
+        t_s = message.get("t_s")
+        with self._events_lock:
+            if not always and child.events_kept + len(child.events) >= EVENTS_KEPT:
+                child.events_not_kept += 1
+                return
+            child.events.append({"at": utcnow(), "t_s": float(t_s) if isinstance(t_s, (int, float)) else None,
+                                 "level": str(message.get("level", "info"))[:10],
+                                 "kind": str(message.get("kind", ""))[:50],
+                                 "message": str(message.get("message", ""))[:1000]})
+
+    def _store_events(self, only: ChildJob | None = None) -> None:
+        """What the children said since the last call, in one transaction (not one per event)."""
+        taken: list[tuple[int, list[dict[str, Any]]]] = []
+        with self._events_lock:
+            for child in [only] if only is not None else self._children():
+                if child.events:
+                    taken.append((child.job_id, child.events))
+                    child.events_kept += len(child.events)
+                    child.events = []
+        if taken:
+            with self.sessions() as session:
+                session.add_all(JobEvent(job_id=job_id, **e) for job_id, events in taken for e in events)
+                session.commit()
 
     def answer(self, job_id: int, yes: bool) -> bool:
         child = self.child_of(job_id)
@@ -301,7 +345,7 @@ class Scheduler:
                 job = session.get(Job, child.job_id)
                 limit = job.max_duration_s if job else None
             if child.stop_reason is None and limit and time.monotonic() - child.started > limit:
-                child.estop(f"max_duration_s {limit:g} s passed: e-stop")
+                self._stop(child, f"max_duration_s {limit:g} s passed: e-stop")
             if (child.question is not None and child.asked_at is not None
                     and time.monotonic() - child.asked_at > self.settings.confirm_timeout_s):
                 child.stop_reason = f"nobody confirmed within {self.settings.confirm_timeout_s:g} s"
@@ -328,14 +372,14 @@ class Scheduler:
     def _health_if_due(self) -> None:
         if self.rig_job is not None or not self.settings.health_checks:
             return
-        due = self._health_due or (self.health_at is not None
-                                   and time.monotonic() - self.health_at > self.settings.health_every_s)
-        if not due:
+        scheduled = self.health_at is not None and time.monotonic() - self.health_at > self.settings.health_every_s
+        need = "full" if scheduled else self._health_due
+        if need is None:
             return
-        self._health_due = False
+        self._health_due = None
         from rig.service.health import check
 
-        ok, line, fault = check(self.settings.config_path)
+        ok, line, fault = check(self.settings.config_path, sensors=need == "full")
         self.online, self.health_line, self.health_at = ok, line, time.monotonic()
         if fault:
             self.latch_fault(f"health check: {line}")
@@ -348,9 +392,11 @@ class Scheduler:
             queued = session.scalars(select(Job).where(Job.state == "queued")
                                      .order_by(Job.priority.desc(), Job.submitted_at, Job.id)).all()
             lease_holder = row.lease_holder if self._live_lease(row) else None
+            realtime_waits = False        # a real-time side job ahead in the queue waits for the rig job
             for job in queued:
+                side_realtime = self.side_job is not None and self.side_job.realtime
                 if job.moves_rig:
-                    if self.rig_job is not None or row.fault or self._health_due:
+                    if self.rig_job is not None or row.fault or self._health_due or realtime_waits or side_realtime:
                         continue
                     if not self.online:
                         continue
@@ -358,12 +404,15 @@ class Scheduler:
                         continue
                     self.rig_job = self._launch(session, job)
                 elif self.side_job is None:
+                    if job.request.get("_realtime") and self.rig_job is not None:
+                        realtime_waits = True     # it is ahead: the rig jobs behind it wait for it
+                        continue
                     self.side_job = self._launch(session, job)
 
     def _launch(self, session: Session, job: Job) -> ChildJob:
         job_dir = self.job_dir(job.id)
         job_dir.mkdir(parents=True, exist_ok=True)
-        spec = {"job_id": job.id, "kind": job.kind, "request": job.request,
+        spec = {"job_id": job.id, "kind": job.kind, "request": job.request, "moves_rig": job.moves_rig,
                 "overrides": job.request.get("_overrides", []), "cases": job.request.get("_cases", []),
                 "workers": self.settings.workers, "scheduler": self.settings.scheduler_address}
         (job_dir / "config.yaml").write_text(job.config_yaml)
@@ -371,6 +420,7 @@ class Scheduler:
             (job_dir / "plan.yaml").write_text(job.request["_plan_text"])
         (job_dir / "spec.json").write_text(json.dumps(spec))
         child = start_child(job.id, job.kind, job.moves_rig, job_dir, self.settings.workdir)
+        child.realtime = job.moves_rig or bool(job.request.get("_realtime"))
         job.state, job.started_at, job.child_pid = "running", utcnow(), child.pid
         session.commit()
         self._register(child)
@@ -384,9 +434,7 @@ class Scheduler:
 
     def _finish(self, child: ChildJob) -> None:
         child.close()
-        if child is self.rig_job:
-            self.rig_job = None
-            self._health_due = True        # between jobs
+        finished_rig_job = child is self.rig_job
         if child is self.side_job:
             self.side_job = None
         result = child.result or {}
@@ -402,7 +450,11 @@ class Scheduler:
         else:
             state = {0: "succeeded", 1: "failed"}.get(exit_code, "error")
             reason = None if state == "succeeded" else (result.get("trip") or _last_line(self.job_dir(child.job_id)))
+        if finished_rig_job:
+            self.rig_job = None
+            self._health_due = self._health_after(state, child)
         summary = result.get("summary")
+        self._keep_last_events(child, state, reason)
         with self.sessions() as session:
             job = session.get(Job, child.job_id)
             if job is None:
@@ -419,6 +471,24 @@ class Scheduler:
         self._publish_state(child.job_id, state, final=True, reason=reason, exit_code=exit_code)
         self.hub.forget(child.job_id)
         self.wake()
+
+    def _health_after(self, state: str, child: ChildJob) -> str:
+        """Between rig jobs the devices are seen again before the next starts. A job that ended as asked
+        (done, or stopped with its safe command confirmed) has just shown every device answering: a bus
+        scan suffices. After anything else the sensors are judged again too."""
+        clean = state == "succeeded" or (state == "cancelled" and child.safe.is_set())
+        return "full" if self._health_due == "full" or not clean else "scan"
+
+    def _keep_last_events(self, child: ChildJob, state: str, reason: str | None) -> None:
+        with self._events_lock:
+            if child.events_not_kept:
+                child.events.append({"at": utcnow(), "t_s": None, "level": "warning", "kind": "events.not_kept",
+                                     "message": f"{child.events_not_kept} more events not kept here (the job's log "
+                                                "has them all)"})
+        level = "info" if state == "succeeded" else "error"
+        self._hear(child, {"level": level, "kind": "end", "message": f"{state}" + (f": {reason}" if reason else "")},
+                   always=True)
+        self._store_events(child)
 
     def _publish_state(self, job_id: int, state: str, **extra: Any) -> None:
         self.hub.publish(job_id, {"type": "state", "state": state, "job": job_id, **extra})
@@ -479,8 +549,13 @@ class Scheduler:
                     "interrupted", utcnow(), reason[:2000], None, None)
                 job.exit_code = job.exit_code if job.exit_code is not None else 3
                 self.attach_artifacts(session, job)
-                self._health_due = True   # the next rig job starts only after the devices were seen again
+                self._health_due = "full"   # the next rig job starts only after the devices were seen again
             session.commit()
+
+
+def stop_timing(child: ChildJob) -> dict[str, Any]:
+    """Where an e-stop's time went (unix seconds): the signal sent, the child's word that the valve is safe."""
+    return {"job": child.job_id, "signalled_at": child.signalled_at, "safe_at": child.safe_at}
 
 
 def _sha256(path: Path) -> str:
@@ -505,4 +580,4 @@ def _iso(value: dt.datetime | None) -> str | None:
     return None if value is None else value.replace(tzinfo=dt.UTC).isoformat()
 
 
-__all__ = ["Scheduler", "Settings", "FINAL", "ACTIVE"]
+__all__ = ["Scheduler", "Settings", "FINAL", "ACTIVE", "stop_timing"]

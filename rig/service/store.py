@@ -1,4 +1,5 @@
-"""The service's database: tokens, jobs (queue and history), artifacts, figures, audit, the rig's latched state.
+"""The service's database: tokens, jobs (queue and history), their events, artifacts, figures, audit, the rig's
+latched state.
 
 SQLAlchemy 2 over any URL; SQLite (the default, DATA/rig.db) in WAL mode so readers never wait for the
 scheduler's writes. The schema is Alembic's (rig/service/migrations, shipped in the package), applied at
@@ -49,6 +50,7 @@ class Job(Base):
     ended_at: Mapped[dt.datetime | None] = mapped_column(DateTime, nullable=True)
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
     config_name: Mapped[str] = mapped_column(String(300), default="")
+    controller: Mapped[str] = mapped_column(String(100), default="", server_default="")   # e.g. "eq16 + observer"
     config_yaml: Mapped[str] = mapped_column(Text, default="")
     version: Mapped[str] = mapped_column(String(100), default="")
     queue_timeout_s: Mapped[float | None] = mapped_column(Float, nullable=True)
@@ -89,6 +91,20 @@ class Figure(Base):
     at: Mapped[dt.datetime] = mapped_column(DateTime)
 
     __table_args__ = (Index("ix_figures_key", "key", "kind", "case", "at"),)
+
+
+class JobEvent(Base):
+    """What a job's loop and the service said while it ran (trips, state changes, warnings, the safe
+    command): the job page lists them after the fact, without reading the log."""
+
+    __tablename__ = "job_events"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id"), index=True)
+    at: Mapped[dt.datetime] = mapped_column(DateTime)                     # when the service heard it
+    t_s: Mapped[float | None] = mapped_column(Float, nullable=True)      # the loop's own time, if the loop said it
+    level: Mapped[str] = mapped_column(String(10))
+    kind: Mapped[str] = mapped_column(String(50))
+    message: Mapped[str] = mapped_column(Text)
 
 
 class Audit(Base):

@@ -98,9 +98,25 @@ def test_a_simulation_job_keeps_its_figures_and_artifacts(service: Service) -> N
     assert log.status_code == 200 and hashlib.sha256(log.content).hexdigest() == names["simulate.mcap"]["sha256"]
     for name in ("../rig.db", "..%2Frig.db", "%2e%2e/rig.db", "/etc/passwd", "spec.json", "nothing"):
         assert client.get(f"/api/jobs/{job['id']}/artifacts/{name}").status_code == 404, name
+    events = client.get(f"/api/jobs/{job['id']}/events").json()
+    assert events["events"][-1]["kind"] == "end" and events["events"][-1]["message"] == "succeeded", events
+    assert client.get("/api/jobs/999999/events").status_code == 404
+    assert client.get(f"/api/jobs/{job['id']}/events", params={"limit": 0}).status_code == 422
     trend = client.get("/api/figures", params={"key": "max_abs_error_m", "kind": "simulate"}).json()
     assert [p["job"] for p in trend["points"]] == [job["id"]]
     assert trend["points"][0]["value"] == done["summary"]["max_abs_error_m"]
+    assert done["controller"] == "eq16" and trend["points"][0]["controller"] == "eq16"
+    other = client.post("/api/jobs", json={"kind": "simulate", "set": [*SHORT, "controller.name=eq24"]}).json()
+    wait_job(client, other["id"], ("succeeded", "failed", "error"))
+    by_law = {law: [p["job"] for p in client.get("/api/figures", params={"key": "max_abs_error_m",
+                                                                         "controller": law}).json()["points"]]
+              for law in ("eq16", "eq24", "eq20")}
+    assert by_law == {"eq16": [job["id"]], "eq24": [other["id"]], "eq20": []}
+    config = done["config"]
+    assert len(client.get("/api/figures", params={"key": "max_abs_error_m", "config": config}).json()["points"]) == 2
+    assert client.get("/api/figures", params={"key": "max_abs_error_m", "config": "other.yaml"}).json()["points"] == []
+    listed = client.get("/api/jobs", params={"controller": "eq24"}).json()["jobs"]
+    assert [j["id"] for j in listed] == [other["id"]] and listed[0]["controller"] == "eq24"
 
 
 def test_queue_order_is_priority_then_submission_and_history_pages(service: Service) -> None:
@@ -114,6 +130,12 @@ def test_queue_order_is_priority_then_submission_and_history_pages(service: Serv
     second = client.get("/api/jobs", params={"limit": 2, "cursor": first["next_cursor"]}).json()
     assert [j["id"] for j in second["jobs"]] == [ids[2], ids[1]]
     assert client.get("/api/jobs", params={"kind": "simulate"}).json()["jobs"] == []
+    oldest = client.get("/api/jobs", params={"limit": 3, "order": "oldest"}).json()
+    assert [j["id"] for j in oldest["jobs"]] == ids[:3]
+    rest = client.get("/api/jobs", params={"limit": 3, "order": "oldest", "cursor": oldest["next_cursor"]}).json()
+    assert [j["id"] for j in rest["jobs"]] == ids[3:] and rest["next_cursor"] is None
+    assert client.get("/api/jobs", params={"order": "sideways"}).status_code == 422
+    assert [j["id"] for j in client.get("/api/jobs", params={"owner": "operator"}).json()["jobs"]] == ids[::-1]
     cancelled = client.post(f"/api/jobs/{ids[0]}/cancel").json()
     assert cancelled["state"] == "cancelled"
     assert client.get(f"/api/jobs/{ids[2]}").json()["queue_position"] == 3
@@ -180,3 +202,34 @@ def test_a_commissioning_question_answered_no_cancels_the_job(service: Service) 
     assert operator.post(f"/api/jobs/{job['id']}/confirm", json={"answer": "no"}).status_code == 200
     done = wait_job(submitter, job["id"], ("succeeded", "failed", "error", "cancelled"))
     assert done["state"] == "failed" and "not confirmed" in (done["reason"] or ""), done
+
+
+def test_a_job_not_started_within_its_queue_timeout_expires(service: Service) -> None:
+    client = service.client("operator")
+    waiting = client.post("/api/jobs", json={"kind": "run", "duration_s": 1, "queue_timeout_s": 1}).json()
+    patient = client.post("/api/jobs", json={"kind": "run", "duration_s": 1}).json()
+    expired = wait_job(client, waiting["id"], ("expired",), timeout_s=60)   # --no-rig: no rig job ever starts
+    assert "queue_timeout_s 1 s" in expired["reason"] and expired["ended_at"], expired
+    assert client.get(f"/api/jobs/{patient['id']}").json()["state"] == "queued"
+    assert client.post("/api/jobs", json={"kind": "run", "duration_s": 1, "queue_timeout_s": -1}).status_code == 422
+
+
+def test_a_job_past_its_max_duration_is_stopped(service: Service) -> None:
+    client = service.client("submitter")
+    long = ["trajectory.duration_s=400", "trajectory.period_s=4"]   # minutes of simulation: far past 2 s
+    job = client.post("/api/jobs", json={"kind": "simulate", "set": long, "max_duration_s": 2}).json()
+    done = wait_job(client, job["id"], ("succeeded", "failed", "error", "cancelled"), timeout_s=120)
+    assert done["state"] == "cancelled" and "max_duration_s 2 s passed" in done["reason"], done
+    kinds = [e["kind"] for e in client.get(f"/api/jobs/{job['id']}/events").json()["events"]]
+    assert kinds[0] == "stop" and kinds[-1] == "end", kinds
+
+
+def test_an_unconfirmed_motion_is_cancelled_after_the_confirm_timeout(tmp_path) -> None:
+    service = start_service(tmp_path / "data", ROOT / "configs" / "paper.yaml", args=("--no-rig", "--confirm-timeout", "1"))
+    try:
+        client = service.client("operator")
+        job = client.post("/api/jobs", json={"kind": "commission", "step": "valve", "sim": True}).json()
+        done = wait_job(client, job["id"], ("succeeded", "failed", "error", "cancelled"), timeout_s=120)
+        assert done["state"] == "cancelled" and "nobody confirmed within 1 s" in done["reason"], done
+    finally:
+        service.stop()

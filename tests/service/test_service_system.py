@@ -118,6 +118,10 @@ def test_cancel_and_estop_answer_after_the_valve_is_disabled_on_the_bus(netns: N
             path = tmp_path / f"{stop_by}.mcap"
             path.write_bytes(operator.get(log["url"]).content)
             assert read_run(path).complete
+            kinds = [e["kind"] for e in operator.get(f"/api/jobs/{job['id']}/events").json()["events"]]
+            # the loop's own states, then the service's stop, the safe command, the end: in that order
+            assert kinds[-1] == "end" and "state" in kinds, kinds
+            assert kinds.index("stop") < kinds.index("safe") < kinds.index("end"), kinds
         rig = operator.get("/api/rig").json()
         assert rig["state"] == "fault" and "e-stop by viewer" in rig["fault"]     # an e-stop latches
         blocked = operator.post("/api/jobs", json={"kind": "run", "duration_s": 1}).json()

@@ -129,6 +129,13 @@ def test_estop_from_the_page_puts_the_valve_safe_and_the_key_does_too(browser, s
     page.wait_for_function("document.getElementById('rig-state').dataset.state === 'fault'", timeout=30_000)
     page.get_by_role("button", name="Clear fault").click()
     page.wait_for_function("document.getElementById('rig-state').dataset.state !== 'fault'", timeout=30_000)
+    # the job's page, after the fact, lists what the service kept: the stop, the safe command, the end
+    page.goto(f"{served.base}/job.html?id={job_id}")
+    page.wait_for_function("document.querySelectorAll('#events li').length > 2", timeout=30_000)
+    events = page.locator("#events li").all_inner_texts()
+    assert any(e.startswith("stop: stop requested: e-stop by operator") for e in events), events
+    assert any(e.startswith("safe: valve safe") for e in events), events
+    assert events[-1].startswith("end: cancelled"), events
     page.context.close()
 
 
@@ -163,6 +170,19 @@ def test_the_history_filter_shows_exactly_what_the_api_returns(browser, served):
         shown = [int(i) for i in page.eval_on_selector_all("#jobs tbody tr", "rows => rows.map(r => r.dataset.jobId)")]
         assert shown == expected, (kind, state)
     assert served.get("/api/jobs?kind=run", "viewer")["jobs"], "no run job to filter (the tests above made them)"
+    page.get_by_label("Kind").select_option("")
+    page.get_by_label("State").select_option("")
+    page.get_by_label("Controller").fill("eq16")
+    page.get_by_label("Order").select_option("oldest")
+    page.get_by_role("button", name="Apply").click()
+    expected = [j["id"] for j in served.get("/api/jobs?controller=eq16&order=oldest&limit=50", "viewer")["jobs"]]
+    assert expected, "no eq16 job (the service's config runs eq16)"
+    page.wait_for_function("(first) => document.querySelector('#jobs tbody tr')?.dataset.jobId === String(first)",
+                           arg=expected[0])
+    shown = [int(i) for i in page.eval_on_selector_all("#jobs tbody tr", "rows => rows.map(r => r.dataset.jobId)")]
+    assert shown == expected
+    controllers = page.eval_on_selector_all("#jobs tbody tr td:nth-child(4)", "cells => cells.map(c => c.textContent)")
+    assert set(controllers) == {"eq16"}, controllers
     page.context.close()
 
 

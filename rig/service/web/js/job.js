@@ -84,6 +84,26 @@ function eventItem(e) {
     `${typeof e.t_s === "number" ? `t = ${e.t_s.toFixed(3)} s ` : ""}${e.kind || e.level || ""}: ${e.message ?? ""}`);
 }
 
+// What the service kept of the job's events (the loop's states, trips, warnings, the stop, the safe
+// command, the end), then what the live stream adds while it runs.
+let storedEvents = [];
+let eventsOfState = null;
+
+async function showEvents(job) {
+  if (eventsOfState !== job.state) {
+    eventsOfState = job.state;
+    try {
+      storedEvents = (await get(`/api/jobs/${encodeURIComponent(jobId)}/events?limit=2001`)).events;
+      liveEvents.length = 0;
+    } catch (error) {
+      status(`events: ${error.message}`, "error");
+    }
+  }
+  const trip = job.trip && !storedEvents.some((e) => e.message && e.message.includes(job.trip))
+    ? [{ level: "error", kind: "trip", message: job.trip }] : [];
+  document.getElementById("events").replaceChildren(...[...storedEvents, ...trip, ...liveEvents].map(eventItem));
+}
+
 function render(job) {
   document.title = `Job ${job.id} — HIL rig`;
   document.getElementById("job-heading").textContent = `Job #${job.id}: ${job.kind} ${jobWhat(job)}`;
@@ -112,8 +132,7 @@ function render(job) {
     el("th", { scope: "row", text: c.case }), el("td", { text: c.verdict }),
     el("td", { text: mm(c.figures && c.figures.max_abs_error_m) }), el("td", { text: mm(c.figures && c.figures.rms_error_m) }),
     el("td", { text: c.trip || c.error || (c.skipped ? `skipped: ${c.skipped}` : "") }))));
-  const events = [...(job.trip ? [{ level: "error", kind: "trip", message: job.trip }] : []), ...liveEvents];
-  document.getElementById("events").replaceChildren(...events.map(eventItem));
+  showEvents(job);
   const artifacts = job.artifacts || [];
   const names = new Set(artifacts.map((a) => a.name));
   document.getElementById("artifacts").replaceChildren(...artifacts.map((a) => el("li", {},

@@ -26,13 +26,9 @@ export function figures(job) {
   return job.summary && typeof job.summary === "object" ? job.summary : {};
 }
 
-// The controller: a controller.name override, else the config's (as the job record's YAML says it).
+// The law and its friction compensation, as the service recorded them at submission.
 export function controllerOf(job) {
-  const set = (job.request && job.request.set) || [];
-  const override = set.find((item) => item.startsWith("controller.name="));
-  if (override) return override.split("=")[1];
-  const match = /^controller:\s*\n(?:[ \t]+.*\n)*?[ \t]+name:\s*(\S+)/m.exec(job.config_yaml || "");
-  return match ? match[1] : "";
+  return job.controller || "";
 }
 
 // pass / fail per the job's end: a plan's counts, a run's trip, or the state it ended in.

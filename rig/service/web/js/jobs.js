@@ -1,4 +1,4 @@
-// The history: filtered and paged by the server (GET /api/jobs, newest first, cursor paging).
+// The history: filtered, ordered and paged by the server (GET /api/jobs, cursor paging).
 
 import { get, query } from "./api.js";
 import { basename, controllerOf, figures, jobLink, jobsOf, tripCount, verdictOf } from "./jobs-common.js";
