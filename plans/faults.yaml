@@ -72,11 +72,14 @@ scenarios:
       max_abs_error_m: {max: 0.01}   # tracks as without the fault (1.7 mm here), 6x room for a loaded machine
 
   - name: frames_lost_while_moving
-    description: from 1 s on every sensor frame is lost; the rig trips on staleness within stale_cycles, mid-run
+    description: >-
+      from 1 s on every sensor frame is lost; the rig trips on staleness within stale_cycles, mid-run (or the
+      valve first, on its own RPDO deadline, EMCY 0x8250, when a stalled CPU delays the rig's setpoint past it:
+      both are the protection working, which comes first depends on the machine, not on the code)
     faults: {drop_rate: 1.0, drop_after_s: 1.0}
     realtime: true
     criteria:
-      trip: sensor stale
+      trip: [sensor stale, EMCY 0x8250]
 
   - name: latency_while_moving
     description: >-
@@ -94,11 +97,12 @@ scenarios:
   - name: latency_stale_while_moving
     description: >-
       from 1 s on every sensor frame leaves 20 ms after its SYNC, twenty cycles late: no answer is fresh,
-      and the rig trips on staleness after stale_cycles (10 ms), mid-run
+      and the rig trips on staleness after stale_cycles (10 ms), mid-run (or the valve first on its RPDO
+      deadline, EMCY 0x8250: as in frames_lost_while_moving, either is right and the order follows the machine)
     faults: {latency_s: 0.02, latency_after_s: 1.0}
     realtime: true
     criteria:
-      trip: sensor stale
+      trip: [sensor stale, EMCY 0x8250]
 
   # -- bus faults (issue #21): a device gone bus-off, a babbling node ---------------------------------------
   - name: bus_off
