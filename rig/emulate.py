@@ -72,8 +72,10 @@ def build_sensors(config: cfg.RigConfig) -> SensorModel:
     return SensorModel(build.sensor_params(config.emulator.sensors))
 
 
-def build_node(config: cfg.RigConfig, port: BusPort, plant: Plant | None = None) -> EmulatorNode:
-    node = _node_or_config_error(node_params(config), plant or build_plant(config), config, port)
+def build_node(config: cfg.RigConfig, port: BusPort, plant: Plant | None = None,
+               params: NodeParams | None = None) -> EmulatorNode:
+    """The node the config describes (params: node_params(config), unless a caller changed some)."""
+    node = _node_or_config_error(params or node_params(config), plant or build_plant(config), config, port)
     accept_only(port.bus, node.listened_ids())   # foreign ids never reach the node (kernel filters on SocketCAN)
     return node
 

@@ -34,10 +34,10 @@ from rig.rig_io import BusInUseError, RigIOError
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "emulator-udp.yaml"
 _channels = itertools.count()
-WAIT_S = 0.5    # how long a cycle may wait for its answers (it returns as soon as they are in)
 # Every watchdog (heartbeats both ways, the valves' RPDO deadline): the emulator thread may wait for the
 # GIL that long on a loaded machine without a fault that is not the test's.
 WATCHDOG_S = 2.0
+WAIT_S = WATCHDOG_S   # how long a cycle may wait for its answers (it returns as soon as they are in)
 
 
 def virtual_config(*sets: str) -> RigConfig:
@@ -51,10 +51,16 @@ def virtual_config(*sets: str) -> RigConfig:
 
 
 class Emulator:
-    """The emulator's node serving in a background thread until stopped."""
+    """The emulator's node serving in a background thread until stopped.
+
+    It answers every SYNC (stale_sync_periods 0): these tests send one SYNC and wait for its answers,
+    as no real-time loop does. The real-time rule (a SYNC queued over two periods is not answered)
+    dropped a lone SYNC that the node's thread, waiting for the GIL, read 2 ms late.
+    """
 
     def __init__(self, config: RigConfig) -> None:
-        self.node = build_node(config, open_port(config, node_params(config)))
+        params = replace(node_params(config), stale_sync_periods=0.0)
+        self.node = build_node(config, open_port(config, params), params=params)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self.node.run, args=(self._stop.is_set,), daemon=True)
         self._thread.start()
@@ -113,11 +119,11 @@ def rig(config: RigConfig, emulator: Emulator) -> Iterator[CanRig]:
     rig.close()
 
 
-def cycle(rig: CanRig, n: int = 1):
+def cycle(rig: CanRig, n: int = 1, wait_s: float = WAIT_S):
     """n SYNC cycles with the setpoint 0; the last cycle's Sample."""
     for k in range(n):
         rig.trigger(k, time.perf_counter())
-        sample = rig.collect(k, time.perf_counter() + WAIT_S)
+        sample = rig.collect(k, time.perf_counter() + wait_s)
         rig.send((0.0,), time.perf_counter())
     return sample
 
@@ -125,9 +131,7 @@ def cycle(rig: CanRig, n: int = 1):
 def test_configure_finds_the_devices_and_each_sync_is_answered(rig: CanRig) -> None:
     samples = [cycle(rig) for _ in range(20)]
     answered = [s for s in samples if s.fresh_position and s.fresh_pressure]
-    # In real time the node answers only the newest of SYNCs queued beyond two periods (a stall of its
-    # thread behind the GIL on a loaded machine): how many of the 20 depends on the load, not on the rig.
-    assert len(answered) >= 5
+    assert len(answered) == 20, [(s.fresh_position, s.fresh_pressure) for s in samples]
     # Near where the emulated piston rests: once armed it drifts on the initial pressure imbalance (~1.5 mm
     # in 35 ms), so how near depends on how fast this loaded machine runs the 20 cycles.
     assert answered[-1].position_m == pytest.approx(-0.5, abs=1e-2)
@@ -311,7 +315,7 @@ def test_devices_without_the_sync_counter_byte_are_matched_by_arrival() -> None:
         rig.arm(time.perf_counter())
         samples = [cycle(rig) for _ in range(30)]
         answered = [s for s in samples if s.fresh_position and s.fresh_pressure]
-        assert len(answered) >= 20, [(s.fresh_position, s.fresh_pressure) for s in samples]
+        assert len(answered) == 30, [(s.fresh_position, s.fresh_pressure) for s in samples]
         assert answered[-1].position_m == pytest.approx(-0.5, abs=1e-2)
         assert answered[-1].pressure_a_pa > 1e5
         assert rig.health.wrong_dlc == 0 and rig.fault(time.perf_counter()) is None
@@ -329,7 +333,7 @@ def test_a_device_without_the_counter_byte_that_the_config_does_not_declare_goes
     try:
         rig.configure(time.perf_counter())
         rig.arm(time.perf_counter())
-        samples = [cycle(rig) for _ in range(10)]
+        samples = [cycle(rig, wait_s=0.5) for _ in range(10)]   # each waits in vain for the encoder
         assert not any(s.fresh_position for s in samples) and any(s.fresh_pressure for s in samples)
         assert rig.health.wrong_dlc >= 5
     finally:

@@ -170,10 +170,14 @@ def fill_once_logging(disk: Path, stop: threading.Event) -> None:
 
 
 def _run_until_the_disk_fills(capsys) -> tuple[int, str, dict, int, list[SetpointFrame]]:
-    # 4 ms period: the emulator shares this interpreter (a thread), as in tests/rig/test_can_io.py.
+    # 4 ms period: the emulator shares this interpreter (a thread), as in tests/rig/test_can_io.py. A stall of
+    # this process (its thread holding the GIL, preempted on a loaded machine) stops the loop too: the loop skips
+    # the slots, while the valves' watchdogs count that wall time against the rig (EMCY 0x8250 at 100 ms, seen
+    # beside two CPU hogs). They get 1 s, the ordinary maximum: this test is about the log's trip, not theirs.
     sets = ("loop.period_s=0.004", "loop.sensor_wait_s=0.003", "safety.following_error_m=0.5",
-            "safety.heartbeat_timeout_s=0.5", "safety.stale_cycles=25", "loop.realtime.sched_fifo=false",
-            "loop.realtime.lock_memory=false")
+            "safety.heartbeat_timeout_s=1.0", "safety.stale_cycles=25", "loop.realtime.sched_fifo=false",
+            "loop.realtime.lock_memory=false", "devices.rpdo_deadline_s=1.0", "devices.consumer_heartbeat_s=1.0",
+            "emulator.heartbeat_timeout_s=1.0")
     args = _virtual(*sets)
     config = load_config(PAPER, args[1::2])
     emulator, bystander = Emulator(config), Bystander(config.can.bus_kwargs())

@@ -128,7 +128,10 @@ def _wait_ready(process: subprocess.Popen, timeout_s: float) -> str:
 
 
 def _run_case(popen: Callable[..., subprocess.Popen], run: Callable[..., subprocess.CompletedProcess],
-              config: str, settings: dict, period_s: float, latency_bound_s: float, ready_timeout_s: float) -> None:
+              config: str, settings: dict, period_s: float, latency_bound_s: float, ready_timeout_s: float,
+              realtime: bool = True) -> None:
+    """realtime: also the timing figures (answers within five periods, the median latency, how soon the
+    valve goes safe), which depend on how loaded the machine is; without it, only what the protocol does."""
     emulator = _emulator(popen, config)
     try:
         ready = _wait_ready(emulator, ready_timeout_s)
@@ -150,9 +153,12 @@ def _run_case(popen: Callable[..., subprocess.Popen], run: Callable[..., subproc
 
     # NMT start took every device to operational.
     assert set(result["operational"].values()) == {5}
-    # SYNC in -> encoder and pressures out, echoing the counter; mostly within a period.
-    assert result["answered"] >= 0.9 * result["cycles"]
-    assert result["latency_median_s"] < latency_bound_s
+    # SYNC in -> encoder and pressures out, echoing the counter; in real time, mostly within a period.
+    # (Not in real time: the node leaves unanswered a SYNC it reads over two periods late, which a loaded
+    # machine's stalls of its process make as often as they come: 900 of 900 alone, under 90 % under load.)
+    assert result["answered"] >= (0.9 * result["cycles"] if realtime else 1)
+    if realtime:
+        assert result["latency_median_s"] < latency_bound_s
     assert result["bad"] == 0
     # Setpoints applied: +spool drives +x, then -spool back.
     assert result["enabled_before"]
@@ -160,7 +166,8 @@ def _run_case(popen: Callable[..., subprocess.Popen], run: Callable[..., subproc
     assert result["back_m"] < result["forward_m"] - 0.005
     # Heartbeat loss: safe within its timeout (plus the loop's slack), EMCY 0x8130, 0x1029 behaviour.
     assert result["tripped_after_s"] is not None
-    assert 0.3 <= result["tripped_after_s"] < 0.3 + 10 * latency_bound_s + 0.2
+    # Not before the timeout; after it within the loop's slack in real time, else within the client's 3 s watch.
+    assert 0.3 <= result["tripped_after_s"] < (0.3 + 10 * latency_bound_s + 0.2 if realtime else 0.3 + 3.0)
     assert result["emcy_code"] == 0x8130
     assert result["valve_state"] == 127        # 0x1029:01 = 0: pre-operational, no more setpoints taken
 
@@ -168,6 +175,19 @@ def _run_case(popen: Callable[..., subprocess.Popen], run: Callable[..., subproc
 @pytest.mark.system
 @pytest.mark.netns
 def test_emulator_process_over_udp_multicast(netns: NetNs) -> None:
+    from tests.system.netns import UDP_CAN_SETTINGS
+
+    _run_case(netns.popen, netns.run, "configs/emulator-udp.yaml", UDP_CAN_SETTINGS,
+              period_s=1e-3, latency_bound_s=1e-3, ready_timeout_s=30, realtime=False)
+
+
+@pytest.mark.system
+@pytest.mark.netns
+@pytest.mark.slow
+def test_emulator_process_over_udp_multicast_in_real_time(netns: NetNs) -> None:
+    """The same with its timing: 90 % of 900 SYNCs answered within five 1 ms periods, the median answer
+    within one, the valve safe within 0.21 s after its 0.3 s heartbeat timeout (900 of 900, a median of
+    0.3 ms and 0.301 s seen beside two CPU hogs; a busier machine misses the first)."""
     from tests.system.netns import UDP_CAN_SETTINGS
 
     _run_case(netns.popen, netns.run, "configs/emulator-udp.yaml", UDP_CAN_SETTINGS,
