@@ -26,8 +26,9 @@ class PressureFreeParams:
     """K1, K2 of V (K3 is not used); mu, eta: the assumed Pa/Ps, Pb/Ps; f_mean of (19)."""
 
     gains: tuple[float, float, float] = (3375.0, 675.0, 43.5)
-    mu: float = param(0.75, gt=0.0, le=1.0, doc="assumed Pa / Ps (a pressure fraction of the supply)")
-    eta: float = param(0.70, gt=0.0, le=1.0, doc="assumed Pb / Ps")
+    # A chamber never holds less than the atmosphere's share of the supply (1 bar of 20 at most): 0.05.
+    mu: float = param(0.75, ge=0.05, le=1.0, doc="assumed Pa / Ps (a pressure fraction of the supply)")
+    eta: float = param(0.70, ge=0.05, le=1.0, doc="assumed Pb / Ps")
     f_mean: float = 0.75
 
     def __post_init__(self) -> None:

@@ -113,7 +113,8 @@ class NodeStats:
     foreign: int = 0            # frames of ids no device listens to (dropped before decoding)
     setpoints: int = 0
     setpoints_ignored: int = 0  # valve not operational
-    heartbeat_trips: int = 0    # valve safe by the rig-heartbeat watchdog (per valve)
+    heartbeat_trips: int = 0    # valve made safe by the rig-heartbeat watchdog while enabled (per valve)
+    heartbeat_ended_safe: int = 0   # the rig's heartbeat ended with the valve already disabled: the rig left
     deadline_trips: int = 0     # valve safe by the RPDO deadline (per valve)
     silence_trips: int = 0      # lockstep: valve safe after lockstep_silence_s of wall time without a rig frame (per valve)
     bus_off_lost: int = 0       # frames the bus-off device did not send, or did not hear
@@ -512,8 +513,12 @@ class EmulatorNode:
     def _watch_valves(self, now: float) -> None:
         watch = self.timers.watchdog_s(now)   # lockstep: SYNCs are the clock
         for valve in self.valves:
-            if valve.check_consumer(watch):
-                self.stats.heartbeat_trips += 1
+            enabled = valve.enabled
+            if valve.check_consumer(watch):   # EMCY either way, as a device does; a trip only if it mattered
+                if enabled:
+                    self.stats.heartbeat_trips += 1
+                else:
+                    self.stats.heartbeat_ended_safe += 1
                 self._frames_ready = False
             if valve.check_deadline(watch):
                 self.stats.deadline_trips += 1
@@ -577,6 +582,8 @@ class EmulatorNode:
                 f"{s.syncs_stale} too stale to answer), {s.frames_sent} frames sent, {s.frames_dropped} dropped, "
                 f"{s.foreign} foreign, {self.health.frames_bad - self.health.unknown_id} bad frames, "
                 f"{s.heartbeat_trips} heartbeat trips, {s.deadline_trips} deadline trips, "
+                + (f"the rig's heartbeat ended {s.heartbeat_ended_safe} time(s) with the valve already safe, "
+                   if s.heartbeat_ended_safe else "")
                 + (f"{s.silence_trips} valve(s) safe after {self.params.lockstep_silence_s:g} s of wall time "
                    "without a frame from the rig, " if s.silence_trips else "")
                 + (f"{s.bus_off_lost} frames lost to bus-off, " if s.bus_off_lost else "")

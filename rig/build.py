@@ -133,6 +133,11 @@ def observer_params(config: cfg.RigConfig) -> ForceObserverParams:
     """controller.observer.*; a null bandwidth is derived from the tracking poles and the loop period."""
     o, period, friction = config.controller.observer, config.loop.period_s, config.plant.friction
     bandwidth = o.bandwidth_rad_s or observer_bandwidth(tuple(config.controller.poles), period)
+    fastest = max(abs(p) for p in config.controller.poles)
+    if bandwidth < fastest:
+        raise ConfigError(f"controller.observer.bandwidth_rad_s: {bandwidth:g} rad/s is slower than the fastest "
+                          f"controller pole ({fastest:g} rad/s): the force estimate would lag the loop it corrects "
+                          f"(null derives it from the poles)")
     try:
         return ForceObserverParams(sample_period_s=period, bandwidth_rad_s=bandwidth, model=o.model,
                                    static_n=_largest(friction.static_n, friction.static_profile),
@@ -150,6 +155,12 @@ def estimator_params(config: cfg.RigConfig) -> EstimatorParams:
     if e.bandwidth_rad_s * config.loop.period_s >= 1.0:
         raise ConfigError(f"estimator.bandwidth_rad_s: {e.bandwidth_rad_s:g} rad/s must be below 1 / loop.period_s "
                           f"= {1.0 / config.loop.period_s:g} rad/s")
+    fastest = max(abs(p) for p in config.controller.poles)
+    if e.kind == "observer" and e.bandwidth_rad_s < fastest:
+        # velocity and acceleration estimates slower than the error dynamics they feed: the law acts on a lag
+        raise ConfigError(f"estimator.bandwidth_rad_s: {e.bandwidth_rad_s:g} rad/s is slower than the fastest "
+                          f"controller pole ({fastest:g} rad/s): the estimates would lag the loop they feed "
+                          f"(the default is 150 rad/s)")
     try:
         return EstimatorParams(kind=e.kind, sample_period_s=config.loop.period_s,
                                bandwidth_rad_s=e.bandwidth_rad_s, window=e.window)

@@ -105,7 +105,7 @@ class SafetySupervisor:
                 return None
         if stop_at < lo - tol or stop_at > hi + tol:
             return (
-                f"soft limit: position {x:+.4f} m at {v:+.3f} m/s would stop at {stop_at:+.4f} m, "
+                f"soft limit: position {x:+.4f} m at {v:+.3f} m/s would stop at {_metres(stop_at)} m, "
                 f"outside [{lo:g}, {hi:g}]"
             )
         return None
@@ -125,3 +125,8 @@ class SafetySupervisor:
             if math.isnan(p) or p < lo or p > hi:
                 return f"pressure {name} {p / 1e5:.2f} bar outside safety.pressure_range_pa [{lo / 1e5:g}, {hi / 1e5:g}] bar"
         return None
+
+
+def _metres(x: float) -> str:
+    """A position in a message: 4 decimals, or 4 digits when it is far off any stroke."""
+    return f"{x:+.4f}" if abs(x) < 1e3 else f"{x:+.4g}"

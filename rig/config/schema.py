@@ -185,7 +185,7 @@ class Observer(_Section):
     model: Literal["coulomb", "lumped"] = "coulomb"    # lumped: d^ a random walk only (the comparison)
     bandwidth_rad_s: float | None = Field(None, gt=0)   # null: 8x the fastest pole, at most 0.35 / loop.period_s
     hold: bool = True                                    # at rest on target: keep still instead of hunting
-    hold_window_m: float = Field(5.0e-5, gt=0)          # the target window of a positioner (+-)
+    hold_window_m: float = Field(5.0e-5, gt=0, le=0.01)  # the target window of a positioner (+-); wider is no positioning
 
 
 def _law_section(law: Law) -> type[_Section]:
@@ -208,7 +208,7 @@ class ControllerCommon(_Section):
     friction_compensation: Literal[False, "paper", "observer"] = False   # true = paper (Section 6)
     observer: Observer = Observer()
     poles: list[Pole] = Field(default_factory=lambda: [-15.0, -15.0, -15.0], min_length=3, max_length=3)
-    kappa: float = Field(100.0, ge=0, le=1e6)
+    kappa: float = Field(100.0, gt=0, le=1e6)     # 0 would turn the compensation off: friction_compensation false says that
     x1max_m: float = Field(0.5, gt=0, le=20)
 
     @field_validator("friction_compensation", mode="before")
@@ -359,7 +359,7 @@ PressureBound = Annotated[float, Field(ge=0, le=1e7)]
 class Safety(_Section):
     soft_limits_m: tuple[Annotated[float, Field(ge=-10, le=10)], Annotated[float, Field(ge=-10, le=10)]] = (-0.5, 0.5)
     # Assumed deceleration for the braking margin: a larger one shrinks the margin toward none.
-    braking_mps2: float = safety_limit(50.0, gt=0, le=1e4, ordinary_le=2000.0)
+    braking_mps2: float = safety_limit(50.0, ge=0.01, le=1e4, ordinary_le=2000.0)   # below: nothing stops in a stroke
     following_error_m: float = safety_limit(0.05, gt=0, le=20)   # also below the soft-limit span (RigConfig)
     stale_cycles: int = safety_limit(10, ge=1, le=100_000)        # also at most 0.2 s of cycles (CROSS_ORDINARY)
     # Unset: 0.3 bar to plant.supply_pa + 2 bar (8 bar at the paper's 6; RigConfig._pressure_range_from_supply).

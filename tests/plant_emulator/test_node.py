@@ -364,6 +364,19 @@ def test_rig_heartbeat_loss_sends_the_valve_safe_with_emcy(setup) -> None:
     assert s.node.commands() == pytest.approx((0.5e-3,), abs=1e-7)
 
 
+def test_a_rig_that_leaves_with_the_valve_disabled_is_no_heartbeat_trip(setup) -> None:
+    s = started(setup(rig_heartbeat_timeout_s=0.1))
+    s.rig.heartbeat()
+    s.cycle(spool_m=(0.5e-3,))
+    s.rig.valves[0].disable()                      # the rig's clean end: the safe command, then it goes
+    s.step()
+    s.step(0.2)
+    assert s.rig.emcy.active["valve_a"].error_code == EMCY_HEARTBEAT_ERROR   # the device still says it
+    assert s.node.stats.heartbeat_trips == 0 and s.node.stats.heartbeat_ended_safe == 1
+    assert "heartbeat ended 1 time(s) with the valve already safe" in s.node.summary()
+    assert "0 heartbeat trips" in s.node.summary()
+
+
 def test_watchdog_is_armed_by_the_first_rig_heartbeat(setup) -> None:
     s = started(setup(rig_heartbeat_timeout_s=0.1))
     s.cycle(spool_m=(0.5e-3,))

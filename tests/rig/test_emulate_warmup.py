@@ -37,7 +37,9 @@ def test_the_ready_line_says_how_long_the_warm_up_took_and_its_bound() -> None:
     assert emulate(config, duration_s=0.05, out=out) == 0
     ready = out.getvalue().splitlines()[0]
     assert ready.startswith("emulator ready")
-    assert "warmed up in " in ready and "(at most 0.5 s)" in ready and f"{REHEARSED_SYNCS} SYNCs rehearsed" in ready
+    assert "warmed up in " in ready and "(at most 0.5 s)" in ready
+    # all of them, or as many as a loaded machine got through in the budget, which the line then says
+    assert f"{REHEARSED_SYNCS} SYNCs rehearsed" in ready or "SYNCs rehearsed (cut short by the budget)" in ready, ready
 
 
 def test_settling_the_gc_collects_the_warm_up_garbage_and_freezes_what_stays() -> None:

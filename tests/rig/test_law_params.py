@@ -19,7 +19,7 @@ PAPER = str(ROOT / "configs" / "paper.yaml")
     ("controller.mu=1.2", "controller.mu: unknown key; mu is a parameter of the law eq24: write controller.eq24.mu"),
     # a bound of the law's own dataclass, reported on the key the user wrote (not on controller.name)
     ("controller.eq24.mu=1.2", "controller.eq24.mu: Input should be less than or equal to 1 (got 1.2)"),
-    ("controller.eq24.eta=0", "controller.eq24.eta: Input should be greater than 0 (got 0)"),
+    ("controller.eq24.eta=0", "controller.eq24.eta: Input should be greater than or equal to 0.05 (got 0)"),
     ("controller.eq24.mu=high", "controller.eq24.mu: Input should be a valid number"),
     # a parameter of another law
     ("controller.eq24.q=5", "controller.eq24.q: unknown key; q belongs to the laws eq17 and eq20 "
