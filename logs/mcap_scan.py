@@ -341,8 +341,8 @@ class _Scanner:
     # ---------------------------------------------------------------- bookkeeping
 
     def _keep_all(self, records: list[McapRecord]) -> None:
-        for record in records:
-            self._keep(record)
+        self.cycle_channels.update(r.id for r in records if isinstance(r, Channel) and r.topic == self.cycle_topic)
+        self.result.records.extend(records)
 
     def _keep(self, record: McapRecord) -> None:
         if isinstance(record, Channel) and record.topic == self.cycle_topic:
@@ -431,20 +431,20 @@ def _open_chunk(body: bytes) -> list[McapRecord]:
 
 
 def _chunk_records(raw: bytes) -> Iterator[McapRecord]:
-    pos = 0
-    while pos < len(raw):
-        if pos + 9 > len(raw):
+    pos, size = 0, len(raw)
+    head, message_head, message_head_size = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from, _MESSAGE_HEAD.size
+    while pos < size:
+        if pos + 9 > size:
             raise _Damaged("chunk ends inside a record")
-        opcode, length = _RECORD_HEAD.unpack_from(raw, pos)
+        opcode, length = head(raw, pos)
         end = pos + 9 + length
-        if end > len(raw):
+        if end > size:
             raise _Damaged("chunk ends inside a record")
-        if opcode == Opcode.MESSAGE:   # the bulk of a log: unpacked here, not through mcap's stream reader (3x)
-            if length < _MESSAGE_HEAD.size:
+        if opcode == _MESSAGE:   # the bulk of a log: unpacked here, not through mcap's stream reader (3x)
+            if length < message_head_size:
                 raise _Damaged("unreadable record inside a chunk")
-            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(raw, pos + 9)
-            yield Message(channel_id=channel_id, log_time=log_time, data=raw[pos + 9 + _MESSAGE_HEAD.size : end],
-                          publish_time=publish_time, sequence=sequence)
+            channel_id, sequence, log_time, publish_time = message_head(raw, pos + 9)
+            yield Message(channel_id, log_time, raw[pos + 9 + message_head_size : end], publish_time, sequence)
             pos = end
             continue
         reader = _READERS.get(opcode) if opcode in (Opcode.SCHEMA, Opcode.CHANNEL) else None
@@ -457,6 +457,7 @@ def _chunk_records(raw: bytes) -> Iterator[McapRecord]:
 
 
 _MESSAGE_HEAD = struct.Struct("<HIQQ")   # channel id, sequence, log time, publish time; then the data
+_MESSAGE = int(Opcode.MESSAGE)   # a plain int: the enum's comparison costs per message
 
 _READERS: dict[int, Callable[..., McapRecord]] = {
     Opcode.SCHEMA: lambda s, n: Schema.read(s),

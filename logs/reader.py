@@ -32,7 +32,7 @@ from logs.schema import (
     FLAG_RX,
     STATS_TOPIC,
     dtype_from_schema_text,
-    unpack_can_columns,
+    unpack_can_payloads,
     unpack_event,
     unpack_stats,
 )
@@ -125,12 +125,13 @@ class _Raw:
 def _scan(path: str) -> _Raw:
     raw = _Raw()
     scan = scan_mcap(path, cycle_topic=CYCLE_TOPIC)
+    topics, payloads, log_times = raw.topics, raw.payloads, raw.log_times
     for record in scan.records:
         if isinstance(record, Message):
-            topic = raw.topics.get(record.channel_id)
+            topic = topics.get(record.channel_id)
             if topic is not None:
-                raw.payloads[topic].append(record.data)
-                raw.log_times[topic].append(record.log_time)
+                payloads[topic].append(record.data)
+                log_times[topic].append(record.log_time)
         elif isinstance(record, Channel) and record.id not in raw.topics:
             raw.topics[record.id] = record.topic
             raw.channel_schema[record.id] = record.schema_id
@@ -171,36 +172,11 @@ def _share_unknown_losses(damage: list[Damage], expected: int | None, read: int)
 
 
 def _frames(payloads: list[bytes]) -> Frames:
-    cycles: list[int] = []
-    cycle_times: list[float] = []
-    stamps: list[float] = []
-    ids: list[int] = []
-    flags: list[int] = []
-    dlcs: list[int] = []
-    data: list[bytes] = []
-    for payload in payloads:
-        t_s, cycle, s, i, f, d, blob = unpack_can_columns(payload)
-        cycles.extend([cycle] * len(s))
-        cycle_times.extend([t_s] * len(s))
-        stamps.extend(s)
-        ids.extend(i)
-        flags.extend(f)
-        dlcs.extend(d)
-        data.append(blob)
-    dlc = np.asarray(dlcs, dtype=np.uint8)
-    offset = np.zeros(len(dlc), dtype=np.int64)
-    if len(dlc):
-        offset[1:] = np.cumsum(dlc, dtype=np.int64)[:-1]
-    return Frames(
-        cycle=np.asarray(cycles, dtype=np.int64),
-        timestamp_s=np.asarray(stamps, dtype=np.float64),
-        arbitration_id=np.asarray(ids, dtype=np.uint32),
-        flags=np.asarray(flags, dtype=np.uint8),
-        dlc=dlc,
-        offset=offset,
-        data=np.frombuffer(b"".join(data), dtype=np.uint8),
-        cycle_t_s=np.asarray(cycle_times, dtype=np.float64),
-    )
+    columns = unpack_can_payloads(payloads)
+    offset = np.zeros(len(columns.dlc), dtype=np.int64)
+    offset[1:] = np.cumsum(columns.dlc, dtype=np.int64)[:-1]
+    return Frames(cycle=columns.cycle, timestamp_s=columns.timestamp_s, arbitration_id=columns.arbitration_id,
+                  flags=columns.flags, dlc=columns.dlc, offset=offset, data=columns.data, cycle_t_s=columns.t_s)
 
 
 def read_run(path: str | os.PathLike) -> Run:

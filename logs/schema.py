@@ -362,21 +362,77 @@ CHANNELS: tuple[ChannelSpec, ...] = (
 )
 
 
-def unpack_can_columns(payload: bytes) -> tuple[float, int, tuple, tuple, tuple, tuple, bytes]:
-    """(t_s, cycle, timestamps, ids, flags, dlcs, data) of one /can payload, one unpack call."""
-    (count,) = struct.unpack_from("<I", payload, 20)
-    data_len = len(payload) - _can_struct(count, 0).size
-    values = _can_struct(count, data_len).unpack(payload)
-    t_s, cycle = values[1], values[2]
-    i = 4
-    stamps = values[i : i + count]
-    i += count + 1
-    ids = values[i : i + count]
-    i += count + 1
-    flags = values[i : i + count]
-    i += count + 1
-    dlcs = values[i : i + count]
-    return t_s, cycle, stamps, ids, flags, dlcs, values[-1]
+_MIN_FRAME_BYTES = 8 + 4 + 1 + 1   # a frame's timestamp, id, flags and dlc
+
+
+def _can_offsets(count: int) -> tuple[int, int, int, int, int]:
+    """Where, in a /can payload of `count` frames, its stamps, ids, flags, dlcs and data bytes begin.
+
+    The layout _can_struct packs, in bytes from the payload's start: after the header t_s, cycle
+    and the count, each column is a uint32 count and its items (aligned to their size).
+    """
+    offset = 20   # from the end of the CDR header: t_s, cycle, count
+    stamps = _align(offset, 8) if count else offset
+    ids = stamps + 8 * count + 4
+    flags = ids + 4 * count + 4
+    dlcs = _align(flags + count, 4) + 4
+    data = _align(dlcs + count, 4) + 4
+    return stamps + _HEADER_SIZE, ids + _HEADER_SIZE, flags + _HEADER_SIZE, dlcs + _HEADER_SIZE, data + _HEADER_SIZE
+
+
+@dataclass(frozen=True, slots=True)
+class CanColumns:
+    """The frames of many /can payloads, one array per column, in payload order."""
+
+    t_s: np.ndarray            # the payload's (cycle's) run time, per frame
+    cycle: np.ndarray
+    timestamp_s: np.ndarray
+    arbitration_id: np.ndarray
+    flags: np.ndarray
+    dlc: np.ndarray
+    data: np.ndarray           # uint8, every payload's data bytes back to back
+
+
+def _gather(blob: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
+    """The values of dtype at byte offsets `at` of blob (any alignment)."""
+    kind = np.dtype(dtype)
+    if not len(at):
+        return np.zeros(0, dtype=kind)
+    windows = np.lib.stride_tricks.sliding_window_view(blob, kind.itemsize)
+    return windows[at].view(kind).reshape(len(at))
+
+
+def unpack_can_payloads(payloads: Sequence[bytes]) -> CanColumns:
+    """The frames of /can payloads, decoded together: numpy gathers, no Python work per frame.
+
+    ValueError for a payload too short for the frames it counts.
+    """
+    sizes = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
+    if np.any(sizes < _can_offsets(0)[0]):
+        raise ValueError("a /can payload is shorter than its header")
+    blob = np.frombuffer(b"".join(payloads), dtype=np.uint8)
+    starts = np.cumsum(sizes) - sizes
+    counts = _gather(blob, starts + 20, "<u4").astype(np.int64)
+    if np.any(counts * _MIN_FRAME_BYTES > sizes):
+        raise ValueError("a /can payload counts more frames than it holds")
+    layouts = np.array([_can_offsets(c) for c in range(int(counts.max(initial=0)) + 1)], dtype=np.int64)
+    stamps_at, ids_at, flags_at, dlcs_at, data_at = (starts + layouts[counts, column] for column in range(5))
+    data_sizes = starts + sizes - data_at
+    if np.any(data_sizes < 0):
+        raise ValueError("a /can payload is shorter than the frames it counts")
+    payload = np.repeat(np.arange(len(sizes)), counts)                     # of each frame
+    item = np.arange(len(payload)) - np.repeat(np.cumsum(counts) - counts, counts)   # its place in the payload
+    data_ends = np.cumsum(data_sizes)
+    data_from = np.repeat(data_at - (data_ends - data_sizes), data_sizes)
+    return CanColumns(
+        t_s=_gather(blob, starts + 4, "<f8")[payload],
+        cycle=_gather(blob, starts + 12, "<i8")[payload],
+        timestamp_s=_gather(blob, stamps_at[payload] + 8 * item, "<f8"),
+        arbitration_id=_gather(blob, ids_at[payload] + 4 * item, "<u4"),
+        flags=blob[flags_at[payload] + item],
+        dlc=blob[dlcs_at[payload] + item],
+        data=blob[data_from + np.arange(int(data_ends[-1]) if len(data_ends) else 0)],
+    )
 
 
 _ROS_SCALARS = {

@@ -69,6 +69,32 @@ def test_can_frames_decode_with_mcap_ros2(cycle):
     assert schema.unpack_can(payload) == (0.25, cycle, frames)
 
 
+def test_many_can_payloads_decode_together_as_mcap_ros2_decodes_each():
+    rng = np.random.default_rng(9)
+    cycles = [make_frames(rng.integers(0, 4), rng) * int(rng.integers(0, 5)) for _ in range(60)]   # 0 to 12 frames
+    payloads = [schema.pack_can(i * 1e-3, i, frames) for i, frames in enumerate(cycles)]
+    decode = _decoder(schema.CAN_SCHEMA_NAME, schema.CAN_SCHEMA_TEXT)
+    each = [decode(p) for p in payloads]
+    columns = schema.unpack_can_payloads(payloads)
+    assert columns.cycle.tolist() == [d.cycle for d in each for _ in d.dlc] and len(columns.cycle) > 100
+    assert columns.t_s.tolist() == [d.t_s for d in each for _ in d.dlc]
+    for name in ("timestamp_s", "arbitration_id", "flags", "dlc"):
+        assert getattr(columns, name).tolist() == [x for d in each for x in getattr(d, name)], name
+    assert columns.data.tobytes() == b"".join(bytes(d.data) for d in each)
+
+
+def test_a_short_can_payload_is_refused():
+    frames = make_frames(3, np.random.default_rng(4)) * 3
+    good = schema.pack_can(0.5, 1, frames)
+    data_and_its_length = 4 + sum(len(f.data) for f in frames)
+    for payload, why in [(good[:20], "shorter than its header"),
+                         (good[: len(good) - data_and_its_length - 1], "shorter than the frames it counts"),
+                         (good[:20] + (10**6).to_bytes(4, "little") + good[24:], "counts more frames than it holds")]:
+        with pytest.raises(ValueError, match=why):
+            schema.unpack_can_payloads([good, payload])
+    assert len(schema.unpack_can_payloads([]).dlc) == 0
+
+
 def test_event_and_stats_decode_with_mcap_ros2():
     decode_event = _decoder(schema.EVENT_SCHEMA_NAME, schema.EVENT_SCHEMA_TEXT)
     for event in make_events():
