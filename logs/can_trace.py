@@ -74,23 +74,23 @@ def open_trace_writer(path: str | os.PathLike, channel: str = DEFAULT_CHANNEL) -
     kwargs = {"channel": channel} if suffix == ".log" else {}   # ASC and TRC number their channels (1)
     try:
         return can.Logger(os.fspath(path), **kwargs)
-    except (ImportError, NotImplementedError) as exc:   # MF4 without asammdf
-        raise TraceError(f"{os.fspath(path)}: writing {TRACE_FORMATS[suffix]} needs asammdf "
-                         f"(pip install 'pneumatic-hil-rig[mf4]'): {exc}") from None
+    except (ImportError, NotImplementedError):   # MF4 without asammdf
+        raise TraceError(f"{os.fspath(path)}: writing ASAM MDF 4 needs asammdf, which is not installed "
+                         f"(pip install 'pneumatic-hil-rig[mf4]')") from None
     except OSError as exc:
         raise TraceError(f"{os.fspath(path)}: cannot write: {exc.strerror or exc}") from None
 
 
 def read_trace(path: str | os.PathLike) -> Iterator[can.Message]:
     """The frames of a trace file, through python-can's reader for its format."""
-    suffix = trace_suffix(path)
+    trace_suffix(path)   # an unknown format: TraceError before anything is opened
     if not os.path.exists(path):
         raise FileNotFoundError(f"{os.fspath(path)}: no such trace file")
     try:
         reader = can.LogReader(os.fspath(path))
-    except (ImportError, NotImplementedError) as exc:
-        raise TraceError(f"{os.fspath(path)}: reading {TRACE_FORMATS[suffix]} needs asammdf "
-                         f"(pip install 'pneumatic-hil-rig[mf4]'): {exc}") from None
+    except (ImportError, NotImplementedError):
+        raise TraceError(f"{os.fspath(path)}: reading ASAM MDF 4 needs asammdf, which is not installed "
+                         f"(pip install 'pneumatic-hil-rig[mf4]')") from None
     with reader:
         yield from reader
 

@@ -161,3 +161,14 @@ def test_a_log_without_frames_is_one_line(tmp_path: Path, capsys) -> None:
     capsys.readouterr()
     assert main(["export", str(log), "--can", str(tmp_path / "sim.asc")]) == EXIT_USER_ERROR
     assert "holds no CAN frames" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(HAS_ASAMMDF, reason="asammdf is installed: MF4 is written")
+def test_mf4_without_asammdf_is_one_line_saying_what_to_install(tmp_path) -> None:
+    from logs.can_trace import TraceError, open_trace_writer
+
+    with pytest.raises(TraceError) as refused:
+        open_trace_writer(tmp_path / "run.mf4")
+    message = str(refused.value)
+    said = message.split(": ", 1)[1]   # after the path (which holds this test's name)
+    assert said.count("asammdf") == 1 and "pip install 'pneumatic-hil-rig[mf4]'" in said, message
