@@ -1,7 +1,9 @@
 """A bus monitor for the service's system tests and bench: `python -m tests.service.bus_monitor CONFIG`.
 
 Prints one line per valve setpoint frame that disables the amplifier: `SAFE <unix time> <id>` (the frame's
-kernel receive stamp on the wall clock, which is the same inside and outside a network namespace), after a first line `ready`.
+kernel receive stamp on the wall clock, which is the same inside and outside a network namespace), and
+`VALVE_SAFE <unix time> <id>` for a valve's own EMCY 0x8130 (the rig's heartbeat lost: it went safe by
+itself), after a first line `ready`.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from drivers.protocol import CanProtocol, ControlWord
 from rig.build import node_ids
 from rig.config import load_config
 
+HEARTBEAT_LOST = (0x8130).to_bytes(2, "little")   # the valve's EMCY: the rig's heartbeat lost, valve safe
+
 
 def _stamp(frame: can.Message) -> float:
     """When the frame reached the bus: the kernel's receive stamp (udp_multicast, socketcan), not when this
@@ -24,15 +28,22 @@ def _stamp(frame: can.Message) -> float:
 
 def main() -> None:
     config = load_config(sys.argv[1])
-    protocol = CanProtocol(node_ids(config.can.nodes))
+    nodes = node_ids(config.can.nodes)
+    protocol = CanProtocol(nodes)
     setpoints = set(protocol.ids.valve_setpoint)
+    valve_emcy = {0x080 + n for n in (nodes.valve_a, nodes.valve_b) if n is not None}
     bus = can.Bus(**config.can.bus_kwargs())
     print("ready", flush=True)
     enabled: dict[int, bool] = {}
     try:
         while True:
             frame = bus.recv(1.0)
-            if frame is None or frame.arbitration_id not in setpoints:
+            if frame is None:
+                continue
+            if frame.arbitration_id in valve_emcy and bytes(frame.data[:2]) == HEARTBEAT_LOST:
+                print(f"VALVE_SAFE {_stamp(frame):.6f} {frame.arbitration_id:#05x}", flush=True)
+                continue
+            if frame.arbitration_id not in setpoints:
                 continue
             codec = protocol.codec_for_id(frame.arbitration_id)
             values = codec.decode(bytes(frame.data))

@@ -22,6 +22,7 @@ class BusMonitor:
         self.process = ns.popen([sys.executable, "-m", "tests.service.bus_monitor", str(config)],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         self.safe: list[float] = []
+        self.valve_safe: list[float] = []     # the valves' own word (EMCY 0x8130): the rig's heartbeat lost
         self.enabled: list[float] = []
         self._ready = threading.Event()
         threading.Thread(target=self._read, daemon=True).start()
@@ -36,16 +37,19 @@ class BusMonitor:
                 self._ready.set()
             elif words[:1] == ["SAFE"]:
                 self.safe.append(float(words[1]))
+            elif words[:1] == ["VALVE_SAFE"]:
+                self.valve_safe.append(float(words[1]))
             elif words[:1] == ["ENABLED"]:
                 self.enabled.append(float(words[1]))
 
-    def safe_after(self, t: float, timeout_s: float = 10.0) -> float | None:
-        """The first disable frame at or after wall time t (waiting up to timeout_s for it)."""
+    def safe_after(self, t: float, timeout_s: float = 10.0, valve_own: bool = False) -> float | None:
+        """The first disable frame at or after wall time t (waiting up to timeout_s for it); valve_own: or
+        a valve's EMCY saying it went safe itself (its heartbeat consumer), whichever came first."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            later = [s for s in self.safe if s >= t]
+            later = [s for s in self.safe + (self.valve_safe if valve_own else []) if s >= t]
             if later:
-                return later[0]
+                return min(later)
             time.sleep(0.01)
         return None
 

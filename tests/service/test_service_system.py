@@ -175,8 +175,9 @@ def test_sigkill_mid_run_interrupts_the_job_recovers_its_log_and_runs_the_queue_
         time.sleep(1.0 + 0.3 * round_)
         killed = time.time()
         service.kill()
-        safe = monitor.safe_after(killed, timeout_s=5)
-        assert safe is not None and safe - killed <= 0.3 + 0.2, safe - killed   # within the valve's consumer time
+        # the child's e-stop path (it dies with the service) or else the valve's own heartbeat consumer
+        safe = monitor.safe_after(killed, timeout_s=5, valve_own=True)
+        assert safe is not None and safe - killed <= 0.3 + 0.2, (killed, safe)   # within the valve's consumer time
         service.restart()
         wait_ready(service)
         operator = service.client("operator")

@@ -84,7 +84,10 @@ def test_every_injected_fault_trips_as_expected_and_leaves_the_valve_safe(tmp_pa
         run = read_run(log)
         assert run.complete
         trips = [e.message for e in run.events if e.kind.startswith("trip")]
-        assert trips and any(e.lower() in trips[-1].lower() for e in expected[case.name]), (case.name, trips)
+        if expected[case.name] == ["none"]:                   # a ride-through case: no trip in its log either
+            assert trips == [], (case.name, trips)
+        else:
+            assert trips and any(e.lower() in trips[-1].lower() for e in expected[case.name]), (case.name, trips)
         emulator_out = (log.parent / "emulator.out").read_text()
         assert "emulator stopped" in emulator_out and "Traceback" not in emulator_out
 

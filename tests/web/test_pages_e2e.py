@@ -120,7 +120,9 @@ def test_estop_from_the_page_puts_the_valve_safe_and_the_key_does_too(browser, s
     (SCREENSHOTS / "estop.json").write_text(json.dumps({"safe_setpoint_after_click_s": after_click_s,
                                                         "answer": estop["answer"]}))
     print(f"safe setpoint on the bus {after_click_s * 1e3:.1f} ms after the click")
-    assert 0.0 < after_click_s < 5.0   # a guard against a hang; the figure itself is printed
+    assert after_click_s > 0.0, (f"the safe setpoint went out {-after_click_s:.3f} s before the click: the run "
+                                 f"had ended by itself ({job.get('trip') or job.get('reason')})")
+    assert after_click_s < 5.0   # a guard against a hang; the figure itself is printed
     # the e-stop latched a fault: an operator clears it from the page; then the key e-stops the idle rig
     page.wait_for_function("document.getElementById('rig-state').dataset.state === 'fault'", timeout=30_000)
     page.get_by_role("button", name="Clear fault").click()
