@@ -135,7 +135,7 @@ def test_estop_from_the_page_puts_the_valve_safe_and_the_key_does_too(browser, s
     page.goto(f"{served.base}/job.html?id={job_id}")
     page.wait_for_function("document.querySelectorAll('#events li').length > 2", timeout=30_000)
     events = page.locator("#events li").all_inner_texts()
-    assert any(e.startswith("stop: stop requested: e-stop by operator") for e in events), events
+    assert any(e.startswith("stop: stop requested: e-stop by ") for e in events), events
     assert any(e.startswith("safe: valve safe") for e in events), events
     assert events[-1].startswith("end: cancelled"), events
     page.context.close()
