@@ -249,8 +249,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
         `timing`: when the request reached the handler, each job's signal and its word that the valve is safe."""
         started, received_at = time.perf_counter(), time.time()
         reason = f"e-stop by {caller.name}"
-        answer = scheduler.estop_all(reason)
-        scheduler.latch_fault(reason)
+        answer = scheduler.estop_all(reason)   # latches the fault too
         answer["answered_after_s"] = time.perf_counter() - started
         answer["received_at"] = received_at
         request.state.audit_detail = json.dumps(answer)

@@ -110,6 +110,7 @@ class Scheduler:
                 if not self._woken and time.monotonic() - last < HOUSEKEEPING_S:
                     continue
                 self._woken, last = False, time.monotonic()
+                self._store_events()   # here, not per message: no database write races an e-stop's
                 self._check_limits()
                 self._expire_lease()
                 self._expire_queued()
@@ -231,6 +232,10 @@ class Scheduler:
     def estop_job(self, child: ChildJob, reason: str, timeout_s: float = SAFE_ANSWER_TIMEOUT_S) -> bool:
         """E-stop one child; True once it said the safe command is on the bus (or it has ended)."""
         self._stop(child, reason)
+        return self._wait_safe(child, timeout_s)
+
+    @staticmethod
+    def _wait_safe(child: ChildJob, timeout_s: float = SAFE_ANSWER_TIMEOUT_S) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if child.safe.wait(0.005) or child.process.poll() is not None:
@@ -238,10 +243,13 @@ class Scheduler:
         return child.safe.is_set()
 
     def estop_all(self, reason: str) -> dict[str, Any]:
+        """Every child signalled at once, the fault latched while their valves go safe (its write is not
+        on the path to the valve), answered once each child said its safe command is on the bus."""
         children = self._children()
         for child in children:
             self._stop(child, reason)
-        safe = [self.estop_job(child, reason) for child in children]
+        self.latch_fault(reason)
+        safe = [self._wait_safe(child) for child in children]
         return {"stopped": [c.job_id for c in children], "safe": all(safe),
                 "timing": [stop_timing(c) for c in children]}
 
@@ -270,7 +278,6 @@ class Scheduler:
                             self._hear(child, message)
                     else:
                         self._on_control(child, message)
-        self._store_events()
         for child in self._children():
             if child.process.poll() is not None and not self._open_fds(child):
                 self._finish(child)
