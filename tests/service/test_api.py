@@ -170,9 +170,9 @@ def test_leases_are_held_renewed_refused_to_others_and_expire(service: Service) 
     assert taken.status_code == 201 and taken.json()["holder"] == "operator"
     assert admin.post("/api/rig/lease", json={"ttl_s": 60}).status_code == 409
     assert admin.post("/api/rig/lease/renew", json={"ttl_s": 60}).status_code == 409
-    assert operator.post("/api/rig/lease/renew", json={"ttl_s": 1}).status_code == 200
-    assert operator.get("/api/rig").json()["lease"]["holder"] == "operator"
-    time.sleep(2.5)
+    assert operator.post("/api/rig/lease/renew", json={"ttl_s": 3}).status_code == 200
+    assert operator.get("/api/rig").json()["lease"]["holder"] == "operator"   # (3 s: room for a slow answer)
+    time.sleep(4.5)
     assert operator.get("/api/rig").json()["lease"] is None            # expired: the rig is free
     assert admin.post("/api/rig/lease", json={"ttl_s": 60}).status_code == 201
     assert admin.delete("/api/rig/lease").status_code == 200

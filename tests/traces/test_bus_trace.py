@@ -106,8 +106,12 @@ def test_dump_captures_every_frame_names_ids_and_counts_wrong_lengths(tmp_path: 
                                                 is_extended_id=False),
             can.Message(arbitration_id=0x1ABCDE, data=b"\x01", is_extended_id=True)] * 3
 
+    said = io.StringIO()
+
     def send_all() -> None:
-        time.sleep(0.3)
+        deadline = time.monotonic() + 30
+        while "capturing" not in said.getvalue() and time.monotonic() < deadline:   # its bus is open
+            time.sleep(0.01)
         for msg in sent:
             sender.send(msg)
 
@@ -115,7 +119,7 @@ def test_dump_captures_every_frame_names_ids_and_counts_wrong_lengths(tmp_path: 
     thread.start()
     out = tmp_path / "dump.log"
     try:
-        summary = dump(config, out, duration_s=1.5, out=io.StringIO())
+        summary = dump(config, out, duration_s=1.5, out=said)
     finally:
         thread.join()
     heard = []
