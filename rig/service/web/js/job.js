@@ -120,6 +120,7 @@ function render(job) {
   fact(list, "started", fmtTime(job.started_at));
   fact(list, "ended", fmtTime(job.ended_at));
   fact(list, "config", job.config);
+  fact(list, "controller", job.controller);
   fact(list, "overrides", (job.request && job.request.set || []).join(", "));
   fact(list, "software", job.version);
   document.querySelector("#figures tbody").replaceChildren(...Object.entries(figures(job))
