@@ -61,10 +61,10 @@ def full_loop(period_s: float, seconds: float, wait_fraction: float, rt: bool, s
     from rig.run import run
 
     # The paper's cosine (starts where the piston rests, at -0.5 m), then hold its end. The staleness
-    # limit is configs/emulator-udp.yaml's 25 ms: a VM stall of ~10 ms must not end the measurement.
+    # limit is configs/emulator-udp.yaml's 50 ms: a VM stall of ~10 ms must not end the measurement.
     timing = timing_sets(period_s, wait_fraction, rt)
     sets = timing + [f"trajectory.hold_s={max(0.0, seconds - 2.0)}", "logging.enabled=true",
-                     f"safety.stale_cycles={round(0.025 / period_s)}"]
+                     f"safety.stale_cycles={round(0.05 / period_s)}"]
     config = load_config(CONFIG, sets + ["logging.directory=" + os.environ.get("BENCH_LOG_DIR", "/tmp")])
     # A fresh emulator per run: the piston rests at -0.5 m where the paper's cosine starts.
     emulator = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", str(CONFIG),

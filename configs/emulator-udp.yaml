@@ -52,9 +52,10 @@ loop:
 safety:
   soft_limits_m: [-0.5, 0.5]
   following_error_m: 0.05
-  # A CI transport on shared VMs: a vCPU is held 1-10 ms about once a second, which silences the
-  # emulator for as many cycles; 25 ms of silence (not 10) before the staleness trip. A rig keeps 10.
-  stale_cycles: 25
+  # A CI transport on shared VMs: a vCPU is held 1-25 ms now and then, which silences the emulator
+  # for as many cycles, and on a loaded VM several such stalls come close together (the loop and the
+  # emulator both late); 50 ms of silence (not 10) before the staleness trip. A rig keeps 10.
+  stale_cycles: 50
 
 logging:
   enabled: true

@@ -49,7 +49,7 @@ scenarios:
   # and tracks the cosine, so each case shows what the rig does when frames go missing while it moves.
   # The ride-through cases allow 0.2 s of stale sensors (safety.stale_cycles 200, its ordinary bound): what
   # they test is the fault, and a stalled CPU (a VM stalls its vCPUs for 1-25 ms, the UML guest up to ~0.2 s)
-  # must not decide their verdict. The trip cases keep the config's 10 cycles: a stall only trips them sooner.
+  # must not decide their verdict. The trip cases keep the config's stale_cycles: a stall only trips them sooner.
   # The ride-through cases track a 0.45 m cosine: the config's 0.5 m one ends on the soft limit itself, where
   # a measurement one cycle late on a loaded machine overshoots by 0.2 mm and trips it (CI saw +0.5002 m).
   - name: frames_dropped
@@ -97,7 +97,7 @@ scenarios:
   - name: latency_stale_while_moving
     description: >-
       from 1 s on every sensor frame leaves 20 ms after its SYNC, twenty cycles late: no answer is fresh,
-      and the rig trips on staleness after stale_cycles (10 ms), mid-run (or the valve first on its RPDO
+      and the rig trips on staleness after stale_cycles, mid-run (or the valve first on its RPDO
       deadline, EMCY 0x8250: as in frames_lost_while_moving, either is right and the order follows the machine)
     faults: {latency_s: 0.02, latency_after_s: 1.0}
     realtime: true
