@@ -186,6 +186,7 @@ _DISPLAY = {
     "compute_p99_s": ("compute p99", 1e6, "us"),
     "bus_load": ("bus load (mean)", 100.0, "%"),
     "peak_bus_load": ("bus load (peak of 0.1 s)", 100.0, "%"),
+    "cpu_stolen": ("CPU stolen (VM hypervisor)", 100.0, "%"),
 }
 
 

@@ -273,3 +273,22 @@ def _libc_call(name: str, *args: int) -> bool:
 
 def _mlockall() -> bool:
     return _libc_call("mlockall", _MCL_CURRENT | _MCL_FUTURE)
+
+
+def cpu_ticks() -> tuple[int, int]:
+    """(stolen, total) clock ticks of all CPUs so far, from /proc/stat ((0, 0) where there is none).
+
+    Stolen: time the hypervisor gave this VM's vCPUs to someone else. A loop late on a VM whose CPU was
+    stolen is late for the machine's reason, which the run's summary says beside its lateness."""
+    try:
+        with open("/proc/stat") as stat:
+            fields = [int(v) for v in stat.readline().split()[1:9]]   # user .. steal (guest is in user)
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields)
+
+
+def stolen_fraction(since: tuple[int, int]) -> float | None:
+    """The share of CPU time stolen since `since` (cpu_ticks()); None when nothing could be measured."""
+    stolen, total = cpu_ticks()
+    return (stolen - since[0]) / (total - since[1]) if total > since[1] else None

@@ -17,7 +17,7 @@ import numpy as np
 from logs.record import CanFrame, CycleRecord, Event, EventLevel, LoopStats
 from logs.sink import Sink, SinkSet
 from rig import build
-from rig.clock import SimulatedClock, WallClock, release_realtime
+from rig.clock import SimulatedClock, WallClock, cpu_ticks, release_realtime, stolen_fraction
 from rig.config import ConfigError, RigConfig
 from rig.loop import RigLoop, StopRequest
 from rig.outcome import RunOutcome, summarize_run
@@ -59,6 +59,7 @@ def run(
     granted = claim_realtime(rt, "loop", lockstep=config.loop.lockstep)
     for note in (*io.notes, *granted.notes):
         reporter.warn(note)
+    ticks = cpu_ticks()
     with stop_on_signals(lambda name: stop.request(f"e-stop: {name}"), restore_signals):
         try:
             result = loop.run()
@@ -74,6 +75,7 @@ def run(
         peak_bus_load=device_report.peak_bus_load,
         frames_bad=device_report.frames_bad,
         realtime=granted.summary(),
+        cpu_stolen=stolen_fraction(ticks),
     )
     if path is not None:
         summary["log"] = str(path)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import datetime as dt
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +20,7 @@ import numpy as np
 
 from controllers.types import ValveLayout
 from logs.record import CycleRecord, Event, EventLevel
+from logs.sink import Sink
 from plant_emulator.plant import Plant
 from plant_emulator.sensors import SensorModel
 from rig import build
@@ -53,8 +54,9 @@ class Session:
 
     def __init__(self, config: RigConfig, sim: bool = False, assume_yes: bool = False, progress: bool = True,
                  ask: Callable[[str], str] | None = None, io_factory: Callable[[RigConfig], RigIO] | None = None,
-                 out=None) -> None:
+                 out=None, motion_sinks: Callable[[RigConfig], Sequence[Sink]] | None = None) -> None:
         self.config = config
+        self._motion_sinks = motion_sinks   # more sinks for each motion (the service's live stream)
         self.sim = sim
         self.assume_yes = assume_yes
         self.progress = progress
@@ -137,8 +139,9 @@ class Session:
             mode = f"commission-{step}"
             stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
             path = log_path_for(config, mode, Path(config.logging.directory) / f"{stamp}-{mode}-{label}.mcap")
-        sinks = build.sinks(config, f"commission-{step}", log_path=path,
-                            extra=[_Progress(self, step, label, config.loop.period_s, self.progress)])
+        extra = [_Progress(self, step, label, config.loop.period_s, self.progress),
+                 *(self._motion_sinks(config) if self._motion_sinks else ())]
+        sinks = build.sinks(config, f"commission-{step}", log_path=path, extra=extra)
         if path is not None:
             self.logs.append(path)
         # A motion's reference starts where the piston is (no approach); a controller run approaches its start.

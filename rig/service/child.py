@@ -14,7 +14,6 @@ It also dies with its parent: PR_SET_PDEATHSIG turns the service's death into a 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import ctypes
 import io
 import json
@@ -26,7 +25,7 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO, cast
 
 from logs.record import CanFrame, CycleRecord, Event, LoopState, LoopStats
 
@@ -115,12 +114,16 @@ class LiveSink:
     """A sink (logs.sink.Sink): decimated cycles and the events to the live pipe, and `safe` on the
     control pipe as soon as the loop has put the valve safe (its last record after make_safe)."""
 
-    def __init__(self, link: Link, period_s: float) -> None:
+    def __init__(self, link: Link, period_s: float, paced: bool = False) -> None:
         self.link = link
         self.every = max(1, round(1.0 / (LIVE_SAMPLE_HZ * period_s)))
         self.batch = max(1, round(LIVE_BATCH_S * LIVE_SAMPLE_HZ))
         self.samples: list[list[float | None]] = []
         self.safe_said = False
+        # paced (a simulation, faster than real time): a batch per LIVE_BATCH_S of wall time, its latest
+        # samples; the whole recording is the job's Plots once it ends
+        self.paced = paced
+        self._sent_at = 0.0
 
     @property
     def failed(self) -> str | None:
@@ -137,7 +140,13 @@ class LiveSink:
                              _number(record.position_m - record.theta1_m), _number(record.pressure_a_pa),
                              _number(record.pressure_b_pa), _number(command)])
         if len(self.samples) >= self.batch:
-            self.flush()
+            if not self.paced:
+                self.flush()
+            elif time.monotonic() - self._sent_at >= LIVE_BATCH_S:
+                self.flush()
+                self._sent_at = time.monotonic()
+            else:
+                del self.samples[:-self.batch]
 
     def flush(self) -> None:
         if self.samples:
@@ -187,15 +196,41 @@ def _run(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, Any]:
 
 
 def _simulate(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, Any]:
-    from rig.cli import main
+    """rig simulate's path (its log, its summary, its exit codes), streaming live as it simulates."""
+    from logs.summary import format_summary
+    from rig.config import load_config
+    from rig.log_target import prepare_log_path
+    from rig.loop import StopRequest
+    from rig.process import stop_on_signals
+    from rig.simulate import simulate
 
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        code = main(["simulate", str(job_dir / "config.yaml"), "--json", "--log", str(job_dir / "simulate.mcap")])
-    text = out.getvalue()
-    print(text, end="")
-    summary = json.loads(text) if text.strip().startswith("{") else None
-    return {"summary": summary, "trip": (summary or {}).get("trip"), "exit_code": code}
+    config = load_config(job_dir / "config.yaml")
+    path = prepare_log_path(config, "simulate", job_dir / "simulate.mcap")
+    stop = StopRequest()
+    live = LiveSink(link, config.loop.period_s, paced=True)
+    with stop_on_signals(lambda name: stop.request(f"e-stop: {name}")):
+        outcome = simulate(config, log_path=path, stop=stop, extra_sinks=[live])
+    print(format_summary({k: v for k, v in outcome.summary.items() if k != "log_damage"}))
+    code = 1 if outcome.trip else (2 if outcome.summary.get("log_error") else 0)
+    return {"summary": outcome.summary, "trip": outcome.trip, "exit_code": code}
+
+
+class LiveLines(io.TextIOBase):
+    """A progress stream: each line to stderr (the job's output) and, as an event, to the live pipe."""
+
+    def __init__(self, link: Link, kind: str) -> None:
+        self.link, self.kind, self._partial = link, kind, ""
+
+    def write(self, text: str) -> int:
+        sys.stderr.write(text)
+        lines = (self._partial + text).split("\n")
+        self._partial = lines.pop()
+        for line in filter(None, (line.strip() for line in lines)):
+            self.link.live({"type": "event", "t_s": None, "level": "info", "kind": self.kind, "message": line[:1000]})
+        return len(text)
+
+    def flush(self) -> None:
+        sys.stderr.flush()
 
 
 def _test(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, Any]:
@@ -214,7 +249,7 @@ def _test(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, Any]:
     parallel = Parallelism(workers=workers, scheduler=spec.get("scheduler"))
     started = time.perf_counter()
     results = run_cases(cases, RunOptions(target=target, out_dir=str(job_dir / "cases")), parallel,
-                        progress=sys.stderr)
+                        progress=cast(TextIO, LiveLines(link, "case")))
     wall_s = time.perf_counter() - started
     print(format_table(results))
     write_junit(job_dir / "junit.xml", plan.name, target, results, wall_s)
@@ -233,6 +268,7 @@ def _commission(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, An
     from rig.commission.runner import commission, load
     from rig.commission.session import Session
     from rig.commission.steps import STEPS
+    from rig.config import RigConfig
 
     request = spec["request"]
     steps = list(STEPS) if request["step"] == "all" else [request["step"]]
@@ -256,7 +292,13 @@ def _commission(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, An
             if answer != "yes":
                 raise CommissionError(f"not confirmed: {what}")
 
-    session = AskTheService(config, sim=request.get("sim", False), progress=True)
+    def motion_sinks(motion_config: RigConfig) -> list[LiveSink]:
+        """Each motion streams live like a run (its time starts at 0 again: the page starts a new chart).
+        Before it starts, the service hears it moves: the last motion's `safe` no longer answers an e-stop."""
+        link.tell({"type": "moving"})
+        return [LiveSink(link, motion_config.loop.period_s)]
+
+    session = AskTheService(config, sim=request.get("sim", False), progress=True, motion_sinks=motion_sinks)
     outcome = commission(job_dir / "config.yaml", [], steps, calibration, sim=request.get("sim", False),
                          report_dir=job_dir / "report", session=session)
     return {"summary": {"steps": steps, "calibration": str(calibration) if calibration.exists() else None},

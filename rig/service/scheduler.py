@@ -293,6 +293,9 @@ class Scheduler:
             child.safe_at = float(at) if isinstance(at, (int, float)) else time.time()
             child.safe.set()
             self._note(child, "info", "safe", f"valve safe ({message.get('why', '')})")
+        elif kind == "moving":   # a commissioning job's next motion: its valve will be enabled again
+            child.safe.clear()
+            child.safe_at = None
         elif kind == "log":
             child.log_path = message["path"]
             self._update(child.job_id, log_path=message["path"])

@@ -27,8 +27,8 @@ def rig(*args: str, **kwargs) -> subprocess.CompletedProcess:
                           timeout=120, **kwargs)
 
 
-def add_token(data: Path, name: str, role: str) -> str:
-    done = rig("serve", "token", "add", name, "--role", role, "--data", str(data))
+def add_token(data: Path, name: str, role: str, db: str | None = None) -> str:
+    done = rig("serve", "token", "add", name, "--role", role, "--data", str(data), *(("--db", db) if db else ()))
     assert done.returncode == 0, done.stderr
     return done.stdout.strip()
 
@@ -99,10 +99,12 @@ def wait_ready(service: Service, timeout_s: float = 60.0) -> None:
 
 
 def start_service(data: Path, config: Path, args: Sequence[str] = ("--no-rig",), popen=None,
-                  roles: Sequence[str] = ROLES, uds: Path | None = None) -> Service:
+                  roles: Sequence[str] = ROLES, uds: Path | None = None, db: str | None = None) -> Service:
     """Tokens for each role (named after it), then the service, once it answers. popen: where to start it
-    (a NetNs's popen: inside a namespace, reached through the Unix socket uds)."""
-    tokens = {role: add_token(data, role, role) for role in roles}
+    (a NetNs's popen: inside a namespace, reached through the Unix socket uds). db: its --db URL."""
+    tokens = {role: add_token(data, role, role, db) for role in roles}
+    if db:
+        args = (*args, "--db", db)
     port = str(free_port())
     service = Service(f"http://127.0.0.1:{port}", data, config, _start(config, data, port, args, popen, uds), tokens,
                       tuple(args), popen, uds)

@@ -195,6 +195,69 @@ def test_a_commissioning_motion_waits_for_an_operator_to_confirm(service: Servic
     assert "calibration.yaml" in {a["name"] for a in done["artifacts"]}
 
 
+def test_a_commissioning_motion_streams_its_cycles_live(service: Service) -> None:
+    """As a run does: decimated cycles of each motion, its events, then the job's final state."""
+    import json
+    import threading
+
+    operator = service.client("operator")
+    job = operator.post("/api/jobs", json={"kind": "commission", "step": "valve", "sim": True}).json()
+    wait_job(operator, job["id"], ("awaiting_confirmation",))
+    messages: list[dict] = []
+    opened = threading.Event()
+
+    def follow() -> None:
+        with service.client("viewer") as viewer, viewer.stream("GET", f"/api/jobs/{job['id']}/live",
+                                                               timeout=120) as stream:
+            opened.set()
+            for line in stream.iter_lines():
+                if line.startswith("data: "):
+                    messages.append(json.loads(line[6:]))
+                    if messages[-1].get("final"):
+                        return
+
+    reader = threading.Thread(target=follow, daemon=True)
+    reader.start()
+    assert opened.wait(30)
+    assert operator.post(f"/api/jobs/{job['id']}/confirm", json={"answer": "yes"}).status_code == 200
+    reader.join(timeout=300)
+    cycles = [m for m in messages if m["type"] == "cycles"]
+    assert cycles and all(len(m["fields"]) == len(m["samples"][0]) for m in cycles), [m["type"] for m in messages]
+    assert "position_m" in cycles[0]["fields"]
+    assert messages[-1]["type"] == "state" and messages[-1]["state"] == "succeeded", messages[-1]
+
+
+def follow_live(service: Service, job_id: int) -> list[dict]:
+    """The job's live stream until its final state."""
+    import json
+
+    messages: list[dict] = []
+    with service.client("viewer") as viewer, viewer.stream("GET", f"/api/jobs/{job_id}/live", timeout=120) as stream:
+        for line in stream.iter_lines():
+            if line.startswith("data: "):
+                messages.append(json.loads(line[6:]))
+                if messages[-1].get("final"):
+                    break
+    return messages
+
+
+def test_a_simulation_streams_its_cycles_live_and_a_plan_its_cases(service: Service) -> None:
+    client = service.client("submitter")
+    job = client.post("/api/jobs", json={"kind": "simulate", "set": ["trajectory.duration_s=20"]}).json()
+    messages = follow_live(service, job["id"])
+    cycles = [m for m in messages if m["type"] == "cycles"]
+    assert cycles, [m["type"] for m in messages]
+    t = [s[0] for m in cycles for s in m["samples"]]
+    assert t == sorted(t) and t[-1] > 1.0                 # model time, paced: the latest samples of each batch
+    assert messages[-1]["state"] == "succeeded", messages[-1]
+    plan = client.post("/api/jobs", json={"kind": "test", "plan": "plans/paper.yaml", "target": "sim",
+                                          "only": ["eq16", "eq24"]}).json()
+    done = wait_job(client, plan["id"], ("succeeded", "failed", "error"), timeout_s=300)
+    events = client.get(f"/api/jobs/{plan['id']}/events").json()["events"]
+    said = [e["message"] for e in events if e["kind"] == "case"]
+    assert any("eq16" in line for line in said) and any("eq24" in line for line in said), (done["state"], said)
+
+
 def test_a_commissioning_question_answered_no_cancels_the_job(service: Service) -> None:
     submitter, operator = service.client("submitter"), service.client("operator")
     job = submitter.post("/api/jobs", json={"kind": "commission", "step": "valve", "sim": True}).json()
@@ -221,7 +284,7 @@ def test_a_job_past_its_max_duration_is_stopped(service: Service) -> None:
     done = wait_job(client, job["id"], ("succeeded", "failed", "error", "cancelled"), timeout_s=120)
     assert done["state"] == "cancelled" and "max_duration_s 2 s passed" in done["reason"], done
     kinds = [e["kind"] for e in client.get(f"/api/jobs/{job['id']}/events").json()["events"]]
-    assert kinds[0] == "stop" and kinds[-1] == "end", kinds
+    assert kinds[-1] == "end" and "trip" in kinds[kinds.index("stop"):], kinds   # the loop's e-stop trip after it
 
 
 def test_an_unconfirmed_motion_is_cancelled_after_the_confirm_timeout(tmp_path) -> None:

@@ -18,7 +18,7 @@ from tests.service.server import ROOT, wait_job, wait_ready
 from tests.system.netns import NetNs
 from tests.system.rig_processes import timing_stall
 
-pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow]
+pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow, pytest.mark.realtime]
 
 ENDED = ("succeeded", "failed", "error", "cancelled", "interrupted", "expired")
 PLAN = """

@@ -15,7 +15,7 @@ from logs.reader import read_run
 from tests.system.netns import NetNs
 from tests.system.rig_processes import ROOT, UDP_CONFIG, overrides, rig_argv, run_rig, start_emulator, stop
 
-pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow]
+pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow, pytest.mark.realtime]
 
 def _second_masters(netns: NetNs, commands: dict[str, list[str]], timeout_s: float = 60.0) -> dict[str, tuple[int, str]]:
     """Each command started at once (side by side), then waited for: name -> (exit code, stderr)."""

@@ -11,7 +11,7 @@ import pytest
 from tests.system.netns import NetNs
 from tests.system.ready_master import SYNCS, answers_after_ready
 
-pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow]
+pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow, pytest.mark.realtime]
 
 HEAVY_S = 4.0      # both CPUs busy this long (python loops at the test's own priority)
 ATTEMPTS = 3

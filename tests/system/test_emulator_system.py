@@ -61,8 +61,9 @@ def cycles(n, spool, heartbeat=True):
     answered, latencies = 0, []
     next_t = time.perf_counter()
     for _ in range(n):
+        before_beat = time.monotonic()   # stamped before the send: a stall after it cannot make the trip look early
         if heartbeat and beat.tick():
-            out["last_beat"] = time.monotonic()
+            out["last_beat"] = before_beat
         sent = time.perf_counter()
         c = sync.send()
         done = lambda: encoder.fresh(c) and pressures.fresh(c)
@@ -184,6 +185,7 @@ def test_emulator_process_over_udp_multicast(netns: NetNs) -> None:
 @pytest.mark.system
 @pytest.mark.netns
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_emulator_process_over_udp_multicast_in_real_time(netns: NetNs) -> None:
     """The same with its timing: 90 % of 900 SYNCs answered within five 1 ms periods, the median answer
     within one, the valve safe within 0.21 s after its 0.3 s heartbeat timeout (900 of 900, a median of

@@ -90,6 +90,7 @@ REAL_TIME_ATTEMPTS = 3
 # loop (the lockstep test covers the logic exactly).
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("sets", REAL_TIME_CASES)
 def test_real_time_run_tracks_like_the_simulation(netns: NetNs, tmp_path: Path, sets: list[str]) -> None:
     """Within 2 mm; a run beyond it is excused (and repeated) only when the VM stalled it.

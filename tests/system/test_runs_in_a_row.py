@@ -18,7 +18,7 @@ from logs.record import LoopState
 from tests.system.netns import NetNs
 from tests.system.rig_processes import run_rig, start_emulator, stop
 
-pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow]
+pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow, pytest.mark.realtime]
 
 RUNS = 10
 TRAJECTORY_START_M = -0.5        # the paper's cosine in configs/emulator-udp.yaml

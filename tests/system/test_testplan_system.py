@@ -63,6 +63,7 @@ def test_paper_plan_passes_against_the_emulator(tmp_path: Path) -> None:
 
 
 @pytest.mark.netns
+@pytest.mark.realtime     # the plan's real-time cases (frames lost and late while moving)
 @needs_netns
 def test_every_injected_fault_trips_as_expected_and_leaves_the_valve_safe(tmp_path: Path) -> None:
     from logs.reader import read_run

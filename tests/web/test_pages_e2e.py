@@ -24,7 +24,7 @@ from tests.system.rig_processes import last_valve_setpoint
 from tests.web.browser import SCREENSHOTS, colour_count, tab_reaches_every_control, unlabelled_controls
 from tests.web.served_rig import ServedRig, start_served_rig
 
-pytestmark = [pytest.mark.slow, pytest.mark.system, pytest.mark.netns]
+pytestmark = [pytest.mark.slow, pytest.mark.system, pytest.mark.netns, pytest.mark.realtime]
 
 VIEWPORT = {"width": 1400, "height": 1800}   # tall: a screenshot shows the page as one sees it, sticky header on top
 REVIEW_VIEWPORT = {"width": 1400, "height": 900}   # the viewer draws in software here: fewer pixels

@@ -115,6 +115,10 @@ export class LiveCharts {
     const add = batchColumns(batch);
     const n = add.t_s.length;
     if (!n) return;
+    const had = this.columns.t_s;
+    if (had.length && add.t_s[0] < had[had.length - 1]) {   // a new motion (commissioning): its own chart
+      for (const key of Object.keys(this.columns)) this.columns[key] = [];
+    }
     for (const key of Object.keys(this.columns)) this.columns[key].push(...add[key]);
     this.received += n;
     this.root.dataset.received = String(this.received);   // counted as it arrives, drawn or not (a hidden tab)

@@ -148,6 +148,8 @@ function render(job) {
     select.replaceChildren(...recordings.map((n) => el("option", { value: n, text: n })));
   }
   if (recordings.length && jobEnded(job.state) && plotted === null) plot(recordings[0]);
+  // ended: the Plots panel shows the whole recording; the live window of its last seconds would repeat it
+  if (recordings.length && jobEnded(job.state)) document.getElementById("live-section").hidden = true;
   const report = artifacts.find((a) => /(^|\/)report\/index\.html$/.test(a.name));
   if (report && !reportShown) showReport(report.name, names);
   document.getElementById("config").textContent = job.config_yaml || "";
