@@ -5,8 +5,9 @@ on this project's 2-CPU VM, 6 % of 1 ms wake-ups at SCHED_FIFO came more than 1 
 the CPU time was stolen, where at other times none came late and nothing was stolen. A real-time
 verdict taken then is the machine's, not the code's. So a `realtime` test is skipped, saying what was
 measured, when the machine is so before it starts (after waiting for it to recover, within a budget for
-the whole session), and a failure of one is turned into such a skip only when the machine was so while
-it ran (the CPU stolen during the test) or is so right after it. Lockstep tests are never marked: their
+the whole session), and a failure of one is turned into such a skip only when the machine is so right
+after it (measured with the test's processes gone: the CPU stolen while a test loads both vCPUs is the
+host's answer to that load, said but no excuse). Lockstep tests are never marked: their
 verdicts follow model time, whatever the machine does.
 """
 
@@ -104,12 +105,14 @@ def wait_for_real_time() -> str | None:
 
 
 def excuse_for_failure(stolen_during_test: float) -> str | None:
-    """Why a realtime test's failure is the machine's (the test is then skipped), or None: it stands."""
+    """Why a realtime test's failure is the machine's (the test is then skipped), or None: it stands.
+
+    Judged by the machine right after the test, its processes gone: what was stolen while the test ran
+    is said but excuses nothing (on an oversubscribed host a test that loads both vCPUs is always robbed
+    of some, so it would excuse every failure of such a test)."""
     if os.environ.get("RIG_REALTIME_GATE") == "off":
         return None
-    if stolen_during_test > MAX_STEAL_FRACTION:
-        return f"{stolen_during_test:.1%} of the CPU was stolen by the hypervisor while it ran"
     after = probe()
     if not after.real_time:
-        return f"right after it, {after.line()}"
+        return f"right after it, {after.line()}; {stolen_during_test:.1%} stolen while it ran"
     return None

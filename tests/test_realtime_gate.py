@@ -23,7 +23,7 @@ def test_real_time_needs_few_late_wake_ups_and_little_stolen_cpu() -> None:
 def test_a_failure_stands_unless_the_machine_was_measured_slow(monkeypatch) -> None:
     monkeypatch.setattr(realtime_gate, "probe", lambda: Probe(0.0, 1e-4, 0.0))
     assert realtime_gate.excuse_for_failure(0.01) is None
-    assert "stolen" in (realtime_gate.excuse_for_failure(0.2) or "")
+    assert realtime_gate.excuse_for_failure(0.2) is None        # robbed while it loaded the CPUs: no excuse
     monkeypatch.setattr(realtime_gate, "probe", lambda: Probe(0.3, 5e-3, 0.0))
     assert "right after it" in (realtime_gate.excuse_for_failure(0.0) or "")
     monkeypatch.setenv("RIG_REALTIME_GATE", "off")

@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from rig.clock import cpu_ticks, stolen_fraction
 from tests.system.netns import UDP_CAN_SETTINGS, NetNs
 from tests.system.rig_processes import ROOT, UDP_CONFIG, rig_argv, stop
 
@@ -94,6 +95,7 @@ class AfterReady:
     latency_s: list[float | None]   # per SYNC: to the later of the two answers (None: not both answered)
     ready_s: float           # from starting `rig emulate` to its ready line
     output: str              # the emulator's ready line, then the rest of its output
+    stolen: float = 0.0      # share of the CPU time the VM's hypervisor took while the master ran
 
     def answered(self) -> list[bool]:
         """Per SYNC: both the encoder and the pressures answered."""
@@ -120,14 +122,16 @@ def answers_after_ready(ns: NetNs, config: Path = UDP_CONFIG, syncs: int = SYNCS
         # The master at SCHED_FIFO on the last CPU, as the rig's loop runs: on a busy machine a master at normal
         # priority misses answers in its own socket queue, which says nothing about the emulator.
         realtime = ["chrt", "-f", "50", "taskset", "-c", str((os.cpu_count() or 1) - 1)] if os.geteuid() == 0 else []
+        ticks = cpu_ticks()
         done = ns.run([*realtime, sys.executable, "-c", MASTER, json.dumps(UDP_CAN_SETTINGS), str(syncs),
                        json.dumps(setpoint_frames() if move else {"id": 0, "frames": []})],
                       timeout=120, cwd=ROOT)
         if done.returncode != 0:
             raise RuntimeError(f"master failed: {done.stderr}")
         result = json.loads(done.stdout)
+        stolen = stolen_fraction(ticks) or 0.0
     finally:
         out, err = stop(emulator)
         for burner in burners:
             burner.wait(timeout=heavy_s + 60)
-    return AfterReady(result["encoder"], result["pressures"], result["latency_s"], ready_s, ready + out + err)
+    return AfterReady(result["encoder"], result["pressures"], result["latency_s"], ready_s, ready + out + err, stolen)
