@@ -94,7 +94,10 @@ def estop_latency(tries: int) -> None:
         print(f"  {name:<32}{ms(pct(values, 50))} {ms(pct(values, 99))} {ms(max(values))}")
 
 
-async def _hammer(url: str, token: str, clients: int, seconds: float) -> dict[str, tuple[list[float], int]]:
+async def _hammer(url: str, token: str, clients: int, seconds: float,
+                  rate_hz: float | None = None) -> dict[str, tuple[list[float], int]]:
+    """Each client GETs its path in a loop: as fast as it can (rate_hz None: the service's throughput sets the
+    latency), or rate_hz times a second on its own schedule (a slot missed is skipped, never made up)."""
     results: dict[str, tuple[list[float], int]] = {"/api/rig": ([], 0), "/api/jobs": ([], 0)}
     deadline = time.monotonic() + seconds
     limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
@@ -103,7 +106,12 @@ async def _hammer(url: str, token: str, clients: int, seconds: float) -> dict[st
         async def one(index: int) -> None:
             path = "/api/rig" if index % 2 == 0 else "/api/jobs"
             times, errors = results[path]
+            period = 1.0 / rate_hz if rate_hz else 0.0
+            next_at = time.monotonic() + period * index / clients     # spread over the period
             while time.monotonic() < deadline:
+                if period:
+                    await asyncio.sleep(max(0.0, next_at - time.monotonic()))
+                    next_at += period * max(1, int((time.monotonic() - next_at) / period) + 1)
                 started = time.perf_counter()
                 try:
                     answer = await client.get(path)
@@ -118,21 +126,48 @@ async def _hammer(url: str, token: str, clients: int, seconds: float) -> dict[st
     return results
 
 
-def api_under_load(clients: int, seconds: float) -> None:
+def _hammer_in_process(args: tuple) -> dict[str, tuple[list[float], int]]:
+    return asyncio.run(_hammer(*args))
+
+
+def _hammer_from(processes: int, url: str, token: str, clients: int, seconds: float,
+                 rate_hz: float | None) -> dict[str, tuple[list[float], int]]:
+    """The clients spread over processes: one asyncio process of 50 httpx connections is itself CPU-bound
+    (measured: 100 % of a CPU while the service used 40 %), and would measure itself."""
+    import multiprocessing
+
+    share = [clients // processes + (i < clients % processes) for i in range(processes)]
+    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+        parts = pool.map(_hammer_in_process, [(url, token, n, seconds, rate_hz) for n in share if n])
+    merged: dict[str, tuple[list[float], int]] = {}
+    for part in parts:
+        for path, (times, errors) in part.items():
+            had, failed = merged.get(path, ([], 0))
+            merged[path] = (had + times, failed + errors)
+    return merged
+
+
+def api_under_load(clients: int, seconds: float, processes: int = 5) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         service = start_service(Path(tmp) / "data", ROOT / "configs" / "paper.yaml")
         try:
             with service.client("operator") as operator:   # a history to page through, a queue to count
                 for _ in range(20):
                     operator.post("/api/jobs", json={"kind": "run", "duration_s": 1})
-            results = asyncio.run(_hammer(service.url, service.tokens["viewer"], clients, seconds))
+            modes = {}
+            for rate in (1.0, 5.0, None):   # the rig page polls at 1 Hz; 5x that; as fast as they can
+                modes[rate] = _hammer_from(processes, service.url, service.tokens["viewer"], clients, seconds, rate)
         finally:
             service.stop()
-    print(f"\n2. API under load: {clients} concurrent clients for {seconds:g} s on loopback (rig serve --no-rig)")
-    print(f"{'path':<12}{'requests':>10}{'p50 ms':>9}{'p99 ms':>9}{'errors':>8}")
-    for path, (times, errors) in results.items():
-        print(f"{path:<12}{len(times):>10}{ms(pct(times, 50))} {ms(pct(times, 99))}{errors:>8}")
-    print("goal p99 <= 50 ms, no errors")
+    print(f"\n2. API under load: {clients} concurrent clients for {seconds:g} s each way on loopback "
+          f"(rig serve --no-rig; the clients in {processes} asyncio processes on the same CPUs)")
+    print(f"{'clients poll':<16}{'path':<12}{'requests':>10}{'req/s':>8}{'p50 ms':>9}{'p99 ms':>9}{'errors':>8}")
+    for rate, results in modes.items():
+        label = f"at {rate:g} Hz each" if rate else "flat out"
+        for path, (times, errors) in results.items():
+            print(f"{label:<16}{path:<12}{len(times):>10}{len(times) / seconds:>8.0f}{ms(pct(times, 50))} "
+                  f"{ms(pct(times, 99))}{errors:>8}")
+    print("goal p99 <= 50 ms, no errors (flat out, the latency is clients / throughput by construction)")
 
 
 def history_page(jobs: int) -> None:
@@ -199,14 +234,16 @@ def loop_undisturbed(pairs: int, duration_s: float = 8.0) -> None:
             stop_load.set()
             for thread in threads:
                 thread.join()
+            ended = time.monotonic()
             served = Path(service.data) / "jobs" / str(job["id"]) / "run.mcap"
-            # the same run as a plain `rig run`, beside the idle service (it must not open the bus meanwhile:
-            # the service's health check runs between its own jobs only, and no job is queued)
-            wait_rig_state(service, ("idle",))
+            # the same run as a plain `rig run`, beside the idle service, once its bus scan after the job is
+            # done (the scan is another master on the bus: a plain run beside it is refused, as it must be)
+            _wait_health_after(operator, ended)
             plain_log = Path(tmp) / f"plain-{pair}.mcap"
             plain = run_rig(ns, plain_log, "--duration", str(duration_s))
             if done["state"] != "succeeded" or plain.returncode != 0:
-                print(f"pair {pair}: service {done['state']} ({done.get('reason')}), plain exit {plain.returncode}")
+                why = (plain.stderr or "").strip().splitlines()[-1:] or [""]
+                print(f"pair {pair}: service {done['state']} ({done.get('reason')}), plain exit {plain.returncode}: {why[0]}")
                 continue
             rows.append((_lateness(served), _lateness(plain_log)))
     print(f"\n4. loop lateness: run job under the service (5 live clients, 20 pollers at 10 Hz) / plain rig run, "
@@ -220,6 +257,19 @@ def loop_undisturbed(pairs: int, duration_s: float = 8.0) -> None:
               f"{s999 / p999:>7.2f}")
     if rows:
         print(f"median ratio p99 {np.median(ratios99):.2f}, p99.9 {np.median(ratios999):.2f} (goal <= 1.2)")
+
+
+def _wait_health_after(client: httpx.Client, since: float, timeout_s: float = 120.0) -> None:
+    """Until the service is idle with a health check finished after `since` (time.monotonic, one clock
+    for every process on the machine)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        rig = client.get("/api/rig").json()
+        age = rig["health"]["age_s"]
+        if rig["state"] == "idle" and age is not None and time.monotonic() - age > since:
+            return
+        time.sleep(0.2)
+    raise TimeoutError("no health check after the job within 120 s")
 
 
 def _live_client(service, job_id: int, stop_load: threading.Event) -> None:
@@ -243,11 +293,12 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--history-jobs", type=int, default=100_000)
     parser.add_argument("--pairs", type=int, default=3)
+    parser.add_argument("--client-processes", type=int, default=5, help="processes the API clients are spread over")
     parser.add_argument("--only", choices=("estop", "api", "history", "loop"), action="append")
     args = parser.parse_args()
     only = set(args.only or ("estop", "api", "history", "loop"))
     if "api" in only:
-        api_under_load(args.clients, args.seconds)
+        api_under_load(args.clients, args.seconds, args.client_processes)
     if "history" in only:
         history_page(args.history_jobs)
     if "estop" in only:
