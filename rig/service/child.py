@@ -176,6 +176,11 @@ class LiveSink:
 # ----------------------------------------------------------------------------- the jobs
 
 
+def _exit_code(outcome) -> int:
+    """As the commands say it: 1 a trip, 2 a log that could not be written, 0 otherwise."""
+    return 1 if outcome.trip else (2 if outcome.summary.get("log_error") else 0)
+
+
 def _run(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, Any]:
     from rig import build
     from rig.config import check_duration, load_config
@@ -191,7 +196,7 @@ def _run(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, Any]:
     live = LiveSink(link, config.loop.period_s)
     outcome = run(config, duration_s=duration_s, log_path=path, progress=False, extra_sinks=[live])
     live.say_safe("run ended")
-    code = 1 if outcome.trip else (2 if outcome.summary.get("log_error") else 0)
+    code = _exit_code(outcome)
     return {"summary": outcome.summary, "trip": outcome.trip, "exit_code": code}
 
 
@@ -211,7 +216,7 @@ def _simulate(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, Any]
     with stop_on_signals(lambda name: stop.request(f"e-stop: {name}")):
         outcome = simulate(config, log_path=path, stop=stop, extra_sinks=[live])
     print(format_summary({k: v for k, v in outcome.summary.items() if k != "log_damage"}))
-    code = 1 if outcome.trip else (2 if outcome.summary.get("log_error") else 0)
+    code = _exit_code(outcome)
     return {"summary": outcome.summary, "trip": outcome.trip, "exit_code": code}
 
 
