@@ -205,6 +205,8 @@ def test_emulator_process_over_vcan() -> None:
     def run(argv, timeout, **kwargs):
         return subprocess.run(argv, timeout=timeout, **kwargs)
 
-    # The UML guest is slow (one CPU, costly system calls): 5 ms cycles, loose bounds.
+    # The UML guest is slow (one CPU, costly system calls) and no place to time anything (a CI run after the
+    # suite's heavy part: 123 of 180 SYNCs answered in time, 180 of 180 on a quiet host): 5 ms cycles, and only
+    # what the protocol does over SocketCAN is judged, as over udp_multicast without the real-time mark.
     _run_case(subprocess.Popen, run, "configs/emulator-vcan.yaml", {"interface": "socketcan", "channel": "vcan0"},
-              period_s=5e-3, latency_bound_s=5e-3, ready_timeout_s=120)
+              period_s=5e-3, latency_bound_s=5e-3, ready_timeout_s=120, realtime=False)
