@@ -33,7 +33,7 @@ from tests.service.server import ROOT, start_service, wait_job
 from tests.system.rig_processes import run_rig
 
 ENDED = ("succeeded", "failed", "error", "cancelled", "interrupted", "expired")
-STAGES = ("POST -> handler", "handler -> signal sent", "signal -> disable frame", "frame -> child says safe",
+STAGES = ("POST -> the service's first look", "first look -> handler", "handler -> signal sent", "signal -> disable frame", "frame -> child says safe",
           "child says safe -> answer")
 
 
@@ -75,7 +75,8 @@ def estop_latency(tries: int) -> None:
             to_frame.append(safe - asked)
             to_answer.append(answered - asked)
             timing = answer.json()["timing"][0]
-            marks = (asked, answer.json()["received_at"], timing["signalled_at"], safe, timing["safe_at"], answered)
+            said = answer.json()
+            marks = (asked, said["arrived_at"], said["received_at"], timing["signalled_at"], safe, timing["safe_at"], answered)
             for name, (a, b) in zip(STAGES, itertools.pairwise(marks), strict=True):
                 stages[name].append(b - a)
             late_answers += safe > answered

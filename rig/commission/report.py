@@ -10,7 +10,8 @@ import yaml
 from rig.run_log import software_version
 
 
-def write_report(directory: Path, outcome, config_path) -> Path:
+def write_report(directory: Path, outcome, config_path, still_to_come: list[str] | None = None) -> Path:
+    """The page (index.html) and its plots; still_to_come: the steps not run yet (a report as each step ends)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -21,6 +22,9 @@ def write_report(directory: Path, outcome, config_path) -> Path:
              f"<p>rig {html.escape(software_version())}</p>"]
     if outcome.error:
         parts.append(f"<p style='color:#b00'><b>Stopped:</b> {html.escape(outcome.error)}</p>")
+    elif still_to_come:
+        parts.append(f"<p><b>In progress:</b> {len(outcome.results)} step(s) done; still to come: "
+                     f"{html.escape(', '.join(still_to_come))}</p>")
     for result in outcome.results:
         parts.append(f"<h2>{html.escape(result.name)}</h2>")
         for title, headers, rows in result.tables:

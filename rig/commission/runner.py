@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,7 +28,10 @@ def load(config_path: str | Path, overrides: list[str], calibration_path: Path) 
 
 def commission(config_path: str | Path, overrides: list[str], steps: list[str], calibration_path: Path,
                sim: bool = False, assume_yes: bool = False, progress: bool = True, report_dir: Path | None = None,
-               session: Session | None = None, out=None) -> CommissionOutcome:
+               session: Session | None = None, out=None,
+               on_step: Callable[[CommissionOutcome, list[str]], None] | None = None) -> CommissionOutcome:
+    """on_step(outcome so far, the steps still to come): after each step that completed (its calibration
+    merged), e.g. for a report as the commissioning goes (the service's job page)."""
     from rig.clock import release_realtime
     from rig.process import claim_realtime, stop_on_signals
 
@@ -50,7 +54,7 @@ def commission(config_path: str | Path, overrides: list[str], steps: list[str], 
         print(f"warning: {note}", file=sys.stderr)
     try:
         with stop_on_signals(lambda name: session.request_stop(f"e-stop: {name}")):
-            _run_steps(steps, session, outcome, config_path, overrides, calibration_path, out)
+            _run_steps(steps, session, outcome, config_path, overrides, calibration_path, out, on_step)
     finally:
         release_realtime(granted)
     if outcome.error is None:
@@ -64,8 +68,9 @@ def commission(config_path: str | Path, overrides: list[str], steps: list[str], 
 
 
 def _run_steps(steps: list[str], session: Session, outcome: CommissionOutcome, config_path: str | Path,
-               overrides: list[str], calibration_path: Path, out) -> None:
-    for name in steps:
+               overrides: list[str], calibration_path: Path, out,
+               on_step: Callable[[CommissionOutcome, list[str]], None] | None) -> None:
+    for index, name in enumerate(steps):
         print(f"== commission {name}", file=out, flush=True)
         try:
             result = run_step(name, session)
@@ -77,6 +82,8 @@ def _run_steps(steps: list[str], session: Session, outcome: CommissionOutcome, c
         print(format_result(result), file=out, flush=True)
         # The next step works with everything found so far (--set still wins).
         session.replace_config(load(config_path, overrides, calibration_path))
+        if on_step is not None and index + 1 < len(steps):
+            on_step(outcome, steps[index + 1:])
 
 
 def format_result(result: StepResult) -> str:

@@ -31,7 +31,7 @@ from rig.service.jobs import JobRequest, moves_rig, prepare
 from rig.service.live import LiveHub
 from rig.service.pages_api import add_page_routes
 from rig.service.scheduler import ACTIVE, EVENTS_KEPT, FINAL, Scheduler, Settings, stop_timing
-from rig.service.store import Artifact, Audit, Figure, Job, JobEvent, Token, open_store, utcnow
+from rig.service.store import Artifact, Audit, Figure, Job, JobEvent, Token, make_engine, open_store, utcnow
 
 WEB = Path(__file__).resolve().parent / "web"
 MAX_BODY_BYTES = 1 << 20
@@ -62,6 +62,7 @@ class TokenRequest(BaseModel):
 def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
     """The service's app around its store and scheduler (started and stopped with the app)."""
     _, sessions = open_store(db_url)
+    loop_sessions = sessionmaker(make_engine(db_url), expire_on_commit=False)   # the event loop's own reads
     hub = LiveHub()
     scheduler = Scheduler(settings, sessions, hub)
     if not version:
@@ -81,9 +82,9 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
                   description="The one owner of a servo-pneumatic HIL rig: jobs, history, live data, leases.")
     app.state.scheduler, app.state.sessions, app.state.hub = scheduler, sessions, hub
     app.add_middleware(_BodyLimit)
-    _audit_middleware(app, sessions)
+    app.add_middleware(_Audit, sessions=sessions)   # outside the body limit: a 413 is audited too
     _error_handlers(app)
-    _routes(app, settings, sessions, scheduler, hub, version)
+    _routes(app, settings, sessions, loop_sessions, scheduler, hub, version)
     add_page_routes(app, settings, sessions, _caller_dependency(sessions))   # before the mount that would shadow them
     if WEB.is_dir():
         app.mount("/", StaticFiles(directory=WEB, html=True), name="web")
@@ -93,19 +94,32 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
 # ----------------------------------------------------------------------- auth
 
 
+def _authenticate(sessions: sessionmaker, request: Request) -> Caller:
+    header = request.headers.get("authorization", "")
+    scheme, _, presented = header.partition(" ")
+    if scheme.lower() != "bearer" or not presented.strip():
+        raise HTTPException(401, "a token is needed: Authorization: Bearer TOKEN",
+                            headers={"WWW-Authenticate": "Bearer"})
+    with sessions() as session:
+        row = auth.token_for(session, presented.strip())
+    if row is None:
+        raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
+    request.state.caller = Caller(row.name, row.role)
+    return request.state.caller
+
+
 def _caller_dependency(sessions: sessionmaker):
     def caller(request: Request) -> Caller:
-        header = request.headers.get("authorization", "")
-        scheme, _, presented = header.partition(" ")
-        if scheme.lower() != "bearer" or not presented.strip():
-            raise HTTPException(401, "a token is needed: Authorization: Bearer TOKEN",
-                                headers={"WWW-Authenticate": "Bearer"})
-        with sessions() as session:
-            row = auth.token_for(session, presented.strip())
-        if row is None:
-            raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
-        request.state.caller = Caller(row.name, row.role)
-        return request.state.caller
+        return _authenticate(sessions, request)
+
+    return caller
+
+
+def _caller_on_loop(sessions: sessionmaker):
+    """The same check on the event loop, for the stops: one indexed read of the loop's own connection (no
+    other thread uses it) instead of two hops through a busy thread pool before the signal goes out."""
+    async def caller(request: Request) -> Caller:
+        return _authenticate(sessions, request)
 
     return caller
 
@@ -160,24 +174,52 @@ async def _too_large(send) -> None:
     await send({"type": "http.response.body", "body": body})
 
 
-def _audit_middleware(app: FastAPI, sessions: sessionmaker) -> None:
-    @app.middleware("http")
-    async def audit(request: Request, call_next):
-        if request.method not in MUTATING:
-            return await call_next(request)
-        response = await call_next(request)
-        caller = getattr(request.state, "caller", None)
-        detail = getattr(request.state, "audit_detail", "")
+class _Audit:
+    """One audit row per state-changing request, written before its answer goes out (a client reading the
+    audit next finds it), except for a stop (`request.state.audit_after_answer`): the valve first, then the
+    answer, then the row. A request that failed inside is audited as 500. Pure ASGI: no task per request."""
 
-        def write() -> None:
-            with sessions() as session:
-                session.add(Audit(who=caller.name if caller else "-", role=caller.role if caller else "-",
-                                  method=request.method, path=request.url.path[:500], status=response.status_code,
-                                  detail=str(detail)[:2000]))
-                session.commit()
+    def __init__(self, app, sessions: sessionmaker) -> None:
+        self.app, self.sessions = app, sessions
 
-        await run_in_threadpool(write)
-        return response
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http" or scope["method"] not in MUTATING:
+            await self.app(scope, receive, send)
+            return
+        scope.setdefault("state", {})["arrived_at"] = time.time()   # a stop's timing: the service's first look
+        status, written = 500, False
+
+        async def write() -> None:
+            nonlocal written
+            written = True
+            await run_in_threadpool(self._write, scope, status)
+
+        async def sending(message) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+            elif message["type"] == "http.response.body" and not message.get("more_body") and not written:
+                if (scope.get("state") or {}).get("audit_after_answer"):
+                    await send(message)
+                    await write()
+                    return
+                await write()
+            await send(message)
+
+        try:
+            await self.app(scope, receive, sending)
+        finally:
+            if not written:
+                await write()
+
+    def _write(self, scope, status: int) -> None:
+        state = scope.get("state") or {}
+        caller = state.get("caller")
+        with self.sessions() as session:
+            session.add(Audit(who=caller.name if caller else "-", role=caller.role if caller else "-",
+                              method=scope["method"], path=str(scope.get("path", ""))[:500], status=status,
+                              detail=str(state.get("audit_detail", ""))[:2000]))
+            session.commit()
 
 
 def _error_handlers(app: FastAPI) -> None:
@@ -217,10 +259,11 @@ def _one_line(errors: list[dict[str, Any]]) -> str:
 # ---------------------------------------------------------------------- routes
 
 
-def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler: Scheduler, hub: LiveHub,
-            version: str) -> None:
+def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessions: sessionmaker,
+            scheduler: Scheduler, hub: LiveHub, version: str) -> None:
     caller_of = _caller_dependency(sessions)
     Authed = Depends(caller_of)
+    AuthedNow = Depends(_caller_on_loop(loop_sessions))   # the stops: checked on the event loop
 
     @app.get("/api/health", tags=["rig"])
     def health() -> dict[str, Any]:
@@ -244,15 +287,21 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
         return {"cleared": was}
 
     @app.post("/api/rig/estop", tags=["rig"])
-    def estop(request: Request, caller: Caller = Authed) -> dict[str, Any]:
+    async def estop(request: Request, caller: Caller = AuthedNow) -> dict[str, Any]:
         """Whatever runs, at once; answered after the safe command is on the bus. Latches a fault.
         `timing`: when the request reached the handler, each job's signal and its word that the valve is safe."""
         started, received_at = time.perf_counter(), time.time()
         reason = f"e-stop by {caller.name}"
-        answer = scheduler.estop_all(reason)   # latches the fault too
-        answer["answered_after_s"] = time.perf_counter() - started
-        answer["received_at"] = received_at
+        children = scheduler.estop_all(reason)            # the signals first: nothing before them but the token
+        latched = asyncio.ensure_future(run_in_threadpool(scheduler.latch_fault, reason))   # while valves go safe
+        safe = await scheduler.until_safe(children)
+        await latched                                     # a client reading the rig next sees the fault
+        answer = {"stopped": [c.job_id for c in children], "safe": safe,
+                  "timing": [stop_timing(c) for c in children],
+                  "answered_after_s": time.perf_counter() - started, "received_at": received_at,
+                  "arrived_at": getattr(request.state, "arrived_at", received_at)}
         request.state.audit_detail = json.dumps(answer)
+        request.state.audit_after_answer = True
         return answer
 
     @app.post("/api/rig/lease", tags=["leases"])
@@ -372,27 +421,41 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
             raise HTTPException(404, f"job {job_id} has no artifact {name!r}")
         return FileResponse(path, filename=Path(row.name).name)
 
+    async def _child_or_end(job_id: int, timeout_s: float = 5.0) -> tuple[Any, str]:
+        """The job's child, or None with its final state; a job between the two (the scheduler starting
+        or finishing it this moment) is looked at again until it is one or the other."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            child = scheduler.child_of(job_id)
+            with loop_sessions() as session:
+                state = _job(session, job_id).state
+            if child is not None or state in FINAL or time.monotonic() > deadline:
+                return child, state
+            await asyncio.sleep(0.01)
+
     @app.post("/api/jobs/{job_id}/cancel", tags=["jobs"])
-    def cancel(job_id: int, request: Request, caller: Caller = Authed) -> dict[str, Any]:
+    async def cancel(job_id: int, request: Request, caller: Caller = AuthedNow) -> dict[str, Any]:
         """Queued: removed. Running: the e-stop path, answered after the safe command is on the bus."""
         received_at = time.time()
-        with sessions() as session:
+        with loop_sessions() as session:
             row = _job(session, job_id)
-            if row.owner != caller.name:
-                _need(caller, "operator", "cancelling another's job")
-            if row.state == "queued":
-                row.state, row.ended_at, row.reason = "cancelled", utcnow(), f"cancelled by {caller.name} (queued)"
-                session.commit()
-                request.state.audit_detail = f"job {job_id} removed from the queue"
-                return {"id": job_id, "state": "cancelled", "safe": True}
-            if row.state in FINAL:
-                raise HTTPException(409, f"job {job_id} has ended already ({row.state})")
-        child = scheduler.child_of(job_id)
+            owner, state = row.owner, row.state
+        if owner != caller.name:
+            _need(caller, "operator", "cancelling another's job")
+        if state == "queued" and await run_in_threadpool(_dequeue, sessions, job_id, caller.name):
+            request.state.audit_detail = f"job {job_id} removed from the queue"
+            return {"id": job_id, "state": "cancelled", "safe": True}
+        child, state = await _child_or_end(job_id)
+        if child is None:
+            raise HTTPException(409, f"job {job_id} has ended already ({state})")
         started = time.perf_counter()
-        safe = scheduler.estop_job(child, f"cancelled by {caller.name}") if child else True
-        answer = {"id": job_id, "state": "cancelling", "safe": safe, "answered_after_s": time.perf_counter() - started,
-                  "received_at": received_at, "timing": [stop_timing(child)] if child else []}
+        scheduler.stop_job(child, f"cancelled by {caller.name}")
+        answer = {"id": job_id, "state": "cancelling", "safe": await scheduler.until_safe([child]),
+                  "answered_after_s": time.perf_counter() - started,
+                  "received_at": received_at, "arrived_at": getattr(request.state, "arrived_at", received_at),
+                  "timing": [stop_timing(child)]}
         request.state.audit_detail = json.dumps(answer)
+        request.state.audit_after_answer = True
         return answer
 
     @app.post("/api/jobs/{job_id}/confirm", tags=["jobs"])
@@ -506,6 +569,17 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, scheduler:
 def _job_row(sessions: sessionmaker, job_id: int) -> Job:
     with sessions() as session:
         return _job(session, job_id)
+
+
+def _dequeue(sessions: sessionmaker, job_id: int, who: str) -> bool:
+    """A queued job removed; False when it was no longer queued (the scheduler had just started it)."""
+    with sessions() as session:
+        row = session.get(Job, job_id)
+        if row is None or row.state != "queued":
+            return False
+        row.state, row.ended_at, row.reason = "cancelled", utcnow(), f"cancelled by {who} (queued)"
+        session.commit()
+        return True
 
 
 def _job(session, job_id: int) -> Job:

@@ -303,9 +303,20 @@ def _commission(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, An
         link.tell({"type": "moving"})
         return [LiveSink(link, motion_config.loop.period_s)]
 
+    def report_so_far(outcome, still_to_come: list[str]) -> None:
+        """Each step's tables and plots on the job's page as it completes: the report rewritten, and the
+        service told which of the job's files changed (its artifacts list follows them)."""
+        from rig.commission.report import write_report
+
+        page = write_report(job_dir / "report", outcome, job_dir / "config.yaml", still_to_come)
+        changed = [p.relative_to(job_dir).as_posix() for p in sorted(page.parent.iterdir()) if p.is_file()]
+        if calibration.exists():
+            changed.append(calibration.name)
+        link.tell({"type": "report", "step": outcome.results[-1].name, "files": changed})
+
     session = AskTheService(config, sim=request.get("sim", False), progress=True, motion_sinks=motion_sinks)
     outcome = commission(job_dir / "config.yaml", [], steps, calibration, sim=request.get("sim", False),
-                         report_dir=job_dir / "report", session=session)
+                         report_dir=job_dir / "report", session=session, on_step=report_so_far)
     return {"summary": {"steps": steps, "calibration": str(calibration) if calibration.exists() else None},
             "trip": outcome.error, "exit_code": 1 if outcome.error else 0}
 
@@ -319,8 +330,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--parent", type=int, required=True)
     parser.add_argument("--live-fd", type=int, required=True)
     parser.add_argument("--control-fd", type=int, required=True)
+    parser.add_argument("--cpus", help="CPUs to run on (comma-separated): the machine's, not the service's")
     args = parser.parse_args(argv)
     die_with_parent(args.parent)
+    if args.cpus:
+        os.sched_setaffinity(0, {int(c) for c in args.cpus.split(",")})
     job_dir = Path(args.job_dir)
     spec = json.loads((job_dir / "spec.json").read_text())
     if not spec.get("moves_rig", True):

@@ -122,6 +122,7 @@ def serve(args: argparse.Namespace) -> int:
 
     from rig.config import load_config
     from rig.service.app import create_app
+    from rig.service.runner import service_cpus
     from rig.service.scheduler import Settings
 
     config_path = Path(args.config).resolve()
@@ -140,10 +141,15 @@ def serve(args: argparse.Namespace) -> int:
     if args.host not in LOOPBACK and not args.certfile and not args.uds:
         print(f"rig serve: warning: listening on {args.host} without TLS: tokens cross the network in clear "
               "(give --certfile/--keyfile)", file=sys.stderr)
+    everywhere = os.sched_getaffinity(0)
+    own = service_cpus(config.loop.realtime, everywhere)
+    if own != everywhere:   # before any thread starts: they all inherit it; the jobs get every CPU back
+        os.sched_setaffinity(0, own)
     settings = Settings(config_path=config_path, data_dir=data_dir, workdir=Path.cwd(),
                         health_every_s=args.health_every, confirm_timeout_s=args.confirm_timeout,
                         health_checks=not args.no_rig, workers=args.workers,
-                        scheduler_address=args.scheduler)
+                        scheduler_address=args.scheduler,
+                        child_cpus=frozenset(everywhere) if own != everywhere else None)
     app = create_app(settings, url)
     scheme = "https" if args.certfile else "http"
     where = f"unix:{args.uds}" if args.uds else f"{scheme}://{args.host}:{args.port}"

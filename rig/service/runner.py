@@ -75,6 +75,10 @@ class ChildJob:
         except ProcessLookupError:
             pass
 
+    def is_safe(self) -> bool:
+        """The child said its safe command is on the bus, or it has ended (then its valve is safe too)."""
+        return self.safe.is_set() or self.process.poll() is not None
+
     def answer(self, yes: bool) -> None:
         try:
             assert self.process.stdin is not None
@@ -104,9 +108,22 @@ class ChildJob:
                 pass
 
 
-def start_child(job_id: int, kind: str, moves_rig: bool, job_dir: Path, cwd: Path) -> ChildJob:
+def service_cpus(realtime, allowed: set[int]) -> set[int]:
+    """The CPUs of the service's own threads: every one but the rig loop's (loop.realtime, as `rig run`
+    pins it), so that a request, an e-stop first, is never queued behind the SCHED_FIFO loop."""
+    from rig.clock import realtime_request
+
+    request = realtime_request(realtime, "loop", allowed)
+    if request.cpu is None or request.priority is None or request.cpu not in allowed or len(allowed) < 2:
+        return set(allowed)
+    return set(allowed) - {request.cpu}
+
+
+def start_child(job_id: int, kind: str, moves_rig: bool, job_dir: Path, cwd: Path,
+                cpus: set[int] | None = None) -> ChildJob:
     """`python -m rig.service.child JOB_DIR` with its live (non-blocking) and control pipes; its output
-    (the commands' own lines) goes to JOB_DIR/output.txt."""
+    (the commands' own lines) goes to JOB_DIR/output.txt. cpus: the child's (the service keeps off the
+    loop's CPU; the child's loop picks it again as `rig run` does)."""
     live_r, live_w = os.pipe()
     control_r, control_w = os.pipe()
     os.set_blocking(live_w, False)
@@ -116,7 +133,8 @@ def start_child(job_id: int, kind: str, moves_rig: bool, job_dir: Path, cwd: Pat
     try:
         process = subprocess.Popen(
             [sys.executable, "-m", "rig.service.child", str(job_dir), "--parent", str(os.getpid()),
-             "--live-fd", str(live_w), "--control-fd", str(control_w)],
+             "--live-fd", str(live_w), "--control-fd", str(control_w),
+             *(["--cpus", ",".join(map(str, sorted(cpus)))] if cpus else [])],
             stdin=subprocess.PIPE, stdout=output, stderr=subprocess.STDOUT, pass_fds=(live_w, control_w),
             cwd=cwd, start_new_session=True,
         )

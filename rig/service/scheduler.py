@@ -14,6 +14,7 @@ log recovered) and which were queued (they stay queued; nothing re-runs by itsel
 
 from __future__ import annotations
 
+import asyncio
 import datetime as dt
 import hashlib
 import json
@@ -22,6 +23,7 @@ import os
 import selectors
 import threading
 import time
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,6 +56,7 @@ class Settings:
     health_checks: bool = True
     workers: int = 0
     scheduler_address: str | None = None
+    child_cpus: frozenset[int] | None = None   # the jobs' CPUs when the service's own are fewer
 
 
 class Scheduler:
@@ -225,9 +228,19 @@ class Scheduler:
     # ------------------------------------------------------------ stop and ask
 
     def _stop(self, child: ChildJob, reason: str) -> None:
-        if child.stop_reason is None:   # noted before the signal: the child's `safe` cannot come first
-            self._note(child, "warning", "stop", f"stop requested: {reason}")
-        child.estop(reason)
+        """The signal first; its event is kept under the lock the child's `safe` is heard under, so the
+        stored events still say the stop before the safe."""
+        first = child.stop_reason is None
+        event = {"type": "event", "level": "warning", "kind": "stop", "message": f"stop requested: {reason}"}
+        with self._events_lock:
+            child.estop(reason)
+            if first:
+                self._keep(child, event)
+                self.hub.publish(child.job_id, event)
+
+    def stop_job(self, child: ChildJob, reason: str) -> None:
+        """E-stop one child (its signal); `until_safe` or `estop_job` waits for its word."""
+        self._stop(child, reason)
 
     def estop_job(self, child: ChildJob, reason: str, timeout_s: float = SAFE_ANSWER_TIMEOUT_S) -> bool:
         """E-stop one child; True once it said the safe command is on the bus (or it has ended)."""
@@ -242,16 +255,24 @@ class Scheduler:
                 return True
         return child.safe.is_set()
 
-    def estop_all(self, reason: str) -> dict[str, Any]:
-        """Every child signalled at once, the fault latched while their valves go safe (its write is not
-        on the path to the valve), answered once each child said its safe command is on the bus."""
+    @staticmethod
+    async def until_safe(children: list[ChildJob], timeout_s: float = SAFE_ANSWER_TIMEOUT_S) -> bool:
+        """On the API's event loop, without a thread: True once each child said its safe command is on
+        the bus (or has ended). Looked at every millisecond: the word arrives about 1 ms after the signal."""
+        deadline = time.monotonic() + timeout_s
+        while not all(child.is_safe() for child in children):
+            if time.monotonic() > deadline:
+                return False
+            await asyncio.sleep(0.001)
+        return True
+
+    def estop_all(self, reason: str) -> list[ChildJob]:
+        """Every child signalled at once, nothing else on the path to the valves: the children signalled.
+        The caller latches the fault while their valves go safe, and waits for their word (`until_safe`)."""
         children = self._children()
         for child in children:
             self._stop(child, reason)
-        self.latch_fault(reason)
-        safe = [self._wait_safe(child) for child in children]
-        return {"stopped": [c.job_id for c in children], "safe": all(safe),
-                "timing": [stop_timing(c) for c in children]}
+        return children
 
     def child_of(self, job_id: int) -> ChildJob | None:
         return next((c for c in self._children() if c.job_id == job_id), None)
@@ -306,6 +327,15 @@ class Scheduler:
         elif kind == "answered":
             self._update(child.job_id, state="running", question=None)
             self._publish_state(child.job_id, "running")
+        elif kind == "report":   # a commissioning step completed: its report and calibration are on disk
+            with self.sessions() as session:
+                job = session.get(Job, child.job_id)
+                if job is not None:
+                    self.attach_artifacts(session, job, refresh={str(f) for f in message.get("files", [])})
+                    session.commit()
+            self._note(child, "info", "step", f"step {message.get('step', '?')} done: its tables and plots "
+                                               "are in the report")
+            self._publish_state(child.job_id, "running", report=str(message.get("step", "")))
         elif kind == "result":
             child.result = message
 
@@ -316,15 +346,20 @@ class Scheduler:
         self._hear(child, event)
 
     def _hear(self, child: ChildJob, message: dict[str, Any], always: bool = False) -> None:
-        t_s = message.get("t_s")
         with self._events_lock:
-            if not always and child.events_kept + len(child.events) >= EVENTS_KEPT:
-                child.events_not_kept += 1
-                return
-            child.events.append({"at": utcnow(), "t_s": float(t_s) if isinstance(t_s, (int, float)) else None,
-                                 "level": str(message.get("level", "info"))[:10],
-                                 "kind": str(message.get("kind", ""))[:50],
-                                 "message": str(message.get("message", ""))[:1000]})
+            self._keep(child, message, always)
+
+    @staticmethod
+    def _keep(child: ChildJob, message: dict[str, Any], always: bool = False) -> None:
+        """An event kept for the store (under _events_lock), or counted as not kept past EVENTS_KEPT."""
+        t_s = message.get("t_s")
+        if not always and child.events_kept + len(child.events) >= EVENTS_KEPT:
+            child.events_not_kept += 1
+            return
+        child.events.append({"at": utcnow(), "t_s": float(t_s) if isinstance(t_s, (int, float)) else None,
+                             "level": str(message.get("level", "info"))[:10],
+                             "kind": str(message.get("kind", ""))[:50],
+                             "message": str(message.get("message", ""))[:1000]})
 
     def _store_events(self, only: ChildJob | None = None) -> None:
         """What the children said since the last call, in one transaction (not one per event)."""
@@ -429,7 +464,8 @@ class Scheduler:
         if job.request.get("_plan_text"):
             (job_dir / "plan.yaml").write_text(job.request["_plan_text"])
         (job_dir / "spec.json").write_text(json.dumps(spec))
-        child = start_child(job.id, job.kind, job.moves_rig, job_dir, self.settings.workdir)
+        child = start_child(job.id, job.kind, job.moves_rig, job_dir, self.settings.workdir,
+                            set(self.settings.child_cpus) if self.settings.child_cpus else None)
         child.realtime = job.moves_rig or bool(job.request.get("_realtime"))
         job.state, job.started_at, job.child_pid = "running", utcnow(), child.pid
         session.commit()
@@ -524,16 +560,20 @@ class Scheduler:
                 if isinstance(value, (int, float)) and not isinstance(value, bool) and value == value:
                     session.add(Figure(job_id=job.id, kind=job.kind, case=case, key=key, value=float(value), at=at))
 
-    def attach_artifacts(self, session: Session, job: Job) -> None:
-        """Every file the job left in its folder (logs, JUnit, report, calibration), with size and SHA-256."""
+    def attach_artifacts(self, session: Session, job: Job, refresh: Collection[str] | None = None) -> None:
+        """Every file the job left in its folder (logs, JUnit, report, calibration), with size and SHA-256;
+        refresh: files the job rewrote since they were attached (a commissioning report step by step);
+        None: every one attached before (the job has ended: what is on disk now is what it left)."""
         job_dir = self.job_dir(job.id)
-        known = {a.name for a in session.scalars(select(Artifact).where(Artifact.job_id == job.id))}
+        known = {a.name: a for a in session.scalars(select(Artifact).where(Artifact.job_id == job.id))}
         for path in sorted(p for p in job_dir.rglob("*") if p.is_file() and p.name != "spec.json"):
             name = path.relative_to(job_dir).as_posix()
-            if name in known:
-                continue
-            session.add(Artifact(job_id=job.id, name=name, path=path.relative_to(self.settings.data_dir).as_posix(),
-                                 size=path.stat().st_size, sha256=_sha256(path)))
+            row = known.get(name)
+            if row is None:
+                session.add(Artifact(job_id=job.id, name=name, path=path.relative_to(self.settings.data_dir).as_posix(),
+                                     size=path.stat().st_size, sha256=_sha256(path)))
+            elif refresh is None or name in refresh:
+                row.size, row.sha256 = path.stat().st_size, _sha256(path)
 
     # ------------------------------------------------------------------ restart
 

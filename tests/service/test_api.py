@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import time
 
 import httpx
 import pytest
@@ -162,7 +163,6 @@ def test_tokens_and_queue_survive_a_restart(tmp_path) -> None:
 
 
 def test_leases_are_held_renewed_refused_to_others_and_expire(service: Service) -> None:
-    import time
 
     operator, admin = service.client("operator"), service.client("admin")
     assert service.client("submitter").post("/api/rig/lease", json={"ttl_s": 60}).status_code == 403
@@ -256,6 +256,35 @@ def test_a_simulation_streams_its_cycles_live_and_a_plan_its_cases(service: Serv
     events = client.get(f"/api/jobs/{plan['id']}/events").json()["events"]
     said = [e["message"] for e in events if e["kind"] == "case"]
     assert any("eq16" in line for line in said) and any("eq24" in line for line in said), (done["state"], said)
+
+
+def test_a_commissioning_shows_each_step_as_it_completes(service: Service) -> None:
+    """`all`: the steps before the first motion (bus, sensors) are in the job's report while the valve
+    step waits for its confirmation; the report said what is still to come, and an event said each step."""
+    operator = service.client("operator")
+    job = operator.post("/api/jobs", json={"kind": "commission", "step": "all", "sim": True}).json()
+    asking = wait_job(operator, job["id"], ("awaiting_confirmation", "failed", "error", "succeeded"), timeout_s=300)
+    assert asking["state"] == "awaiting_confirmation", asking
+    artifacts = {a["name"]: a for a in asking["artifacts"]}
+    assert "report/index.html" in artifacts and "calibration.yaml" in artifacts, sorted(artifacts)
+    page = operator.get(f"/api/jobs/{job['id']}/artifacts/report/index.html").text
+    assert "<h2>bus</h2>" in page and "<h2>sensors</h2>" in page and "<h2>valve</h2>" not in page
+    assert "still to come: valve, stroke, friction, tune" in page
+    steps_said: list[str] = []
+    for _ in range(100):   # the store takes the children's events every 0.5 s
+        events = operator.get(f"/api/jobs/{job['id']}/events").json()["events"]
+        steps_said = [e["message"].split()[1] for e in events if e["kind"] == "step"]
+        if len(steps_said) >= 2:
+            break
+        time.sleep(0.1)
+    assert steps_said == ["bus", "sensors"]
+    assert artifacts["report/index.html"]["sha256"] == hashlib.sha256(page.encode()).hexdigest()
+    assert operator.post(f"/api/jobs/{job['id']}/confirm", json={"answer": "no"}).status_code == 200
+    done = wait_job(operator, job["id"], ("succeeded", "failed", "error", "cancelled"), timeout_s=120)
+    final = operator.get(f"/api/jobs/{job['id']}/artifacts/report/index.html").text
+    assert "Stopped:" in final and "still to come" not in final       # the end rewrote it: attached afresh
+    sha = {a["name"]: a["sha256"] for a in done["artifacts"]}["report/index.html"]
+    assert sha == hashlib.sha256(final.encode()).hexdigest()
 
 
 def test_a_commissioning_question_answered_no_cancels_the_job(service: Service) -> None:

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from sqlalchemy import inspect
+from sqlalchemy import inspect, select
 
 from rig.service import auth
-from rig.service.store import downgrade, make_engine, migrate, open_store
+from rig.service.store import Token, downgrade, make_engine, migrate, open_store
 
 
 def test_empty_to_head_downgrade_and_upgrade_round_trip(tmp_path) -> None:
@@ -26,8 +26,9 @@ def test_tokens_are_kept_hashed_and_revoked_ones_refused(tmp_path) -> None:
     _, sessions = open_store(f"sqlite:///{tmp_path / 'rig.db'}")
     with sessions() as session:
         token = auth.add_token(session, "ci", "submitter")
-        row = auth.token_for(session, token)
-        assert row is not None and row.role == "submitter" and token not in row.token_hash
+        assert auth.token_for(session, token) == ("ci", "submitter")
+        stored = session.scalar(select(Token.token_hash).where(Token.name == "ci"))
+        assert stored == auth.hash_token(token) and token not in stored
         assert auth.token_for(session, token + "x") is None
         auth.revoke_token(session, "ci")
         assert auth.token_for(session, token) is None

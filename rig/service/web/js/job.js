@@ -11,7 +11,7 @@ import { followJob, jobEnded } from "./live.js";
 const jobId = new URLSearchParams(location.search).get("id");
 let charts = null;
 let stopLive = null;
-let reportShown = false;
+let reportShown = null;   // the SHA-256 of the report on screen: a commissioning rewrites it step by step
 let plots = null;
 let plotted = null;
 const liveEvents = [];
@@ -43,8 +43,8 @@ async function download(name) {
 }
 
 // The report's HTML with its images fetched as artifacts too (they need the header as well).
-async function showReport(name, names) {
-  reportShown = true;
+async function showReport(name, names, sha256) {
+  reportShown = sha256;
   try {
     const html = await (await fetchBlob(artifactPath(name))).text();
     const doc = new DOMParser().parseFromString(html, "text/html");
@@ -151,7 +151,7 @@ function render(job) {
   // ended: the Plots panel shows the whole recording; the live window of its last seconds would repeat it
   if (recordings.length && jobEnded(job.state)) document.getElementById("live-section").hidden = true;
   const report = artifacts.find((a) => /(^|\/)report\/index\.html$/.test(a.name));
-  if (report && !reportShown) showReport(report.name, names);
+  if (report && reportShown !== report.sha256) showReport(report.name, names, report.sha256);
   document.getElementById("config").textContent = job.config_yaml || "";
   document.getElementById("plan").textContent = job.plan_yaml || "";
   document.getElementById("plan").hidden = document.getElementById("plan-title").hidden = !job.plan_yaml;
