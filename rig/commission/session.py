@@ -170,6 +170,11 @@ class Session:
         """SIGINT/SIGTERM: the running motion trips (valve safe) and no further step starts."""
         self._stop.request(reason)
 
+    @property
+    def stop_reason(self) -> str | None:
+        """Why a stop was requested (a signal, the service's e-stop), or None."""
+        return self._stop.reason
+
     def replace_config(self, config: RigConfig) -> None:
         self.config = config
 

@@ -16,13 +16,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pydantic_core
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
-from sqlalchemy import select
-from sqlalchemy.orm import sessionmaker
+from sqlalchemy import func, select
+from sqlalchemy.orm import defer, sessionmaker
 from starlette.concurrency import run_in_threadpool
 
 from rig.config import ConfigError
@@ -38,6 +39,17 @@ MAX_BODY_BYTES = 1 << 20
 PAGE_MAX = 500
 KEEPALIVE_S = 15.0
 MUTATING = ("POST", "PUT", "PATCH", "DELETE")
+
+
+class FastJSON(Response):
+    """JSON written by pydantic-core (NaN and infinities as null, as FastAPI's own path writes them) for the
+    reads every page polls: an answer that is a Response skips FastAPI's check of a `dict[str, Any]` answer,
+    a second trip through the thread pool, and its encoder (a page of 50 jobs: ~12 ms -> see bench/service.py)."""
+
+    media_type = "application/json"
+
+    def render(self, content: Any) -> bytes:
+        return pydantic_core.to_json(content, inf_nan_mode="null")
 
 
 @dataclass
@@ -273,11 +285,11 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
         return {"ok": True, "version": version, "rig": state["state"]}
 
     @app.get("/api/rig", tags=["rig"])
-    def rig(caller: Caller = Authed) -> dict[str, Any]:
+    def rig(caller: Caller = Authed) -> FastJSON:
         with sessions() as session:
             state = scheduler.rig_state(session)
-            state["queued"] = len(session.scalars(select(Job.id).where(Job.state == "queued")).all())
-        return state
+            state["queued"] = session.scalar(select(func.count()).select_from(Job).where(Job.state == "queued"))
+        return FastJSON(state)
 
     @app.post("/api/rig/clear", tags=["rig"])
     def clear(request: Request, caller: Caller = Authed) -> dict[str, Any]:
@@ -359,11 +371,12 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
              since: dt.datetime | None = None, until: dt.datetime | None = None, config: str | None = None,
              controller: str | None = None, owner: str | None = None,
              order: str = Query("newest", pattern="^(newest|oldest)$"),
-             limit: int = Query(50, ge=1, le=PAGE_MAX), cursor: int | None = Query(None, ge=1)) -> dict[str, Any]:
+             limit: int = Query(50, ge=1, le=PAGE_MAX), cursor: int | None = Query(None, ge=1)) -> FastJSON:
         """Newest first (order=oldest: in submission order); `next_cursor` pages on. `controller` is the
         job list's (`eq16`, `eq16 + observer`); `state`: comma-separated."""
         newest = order == "newest"
-        query = select(Job).order_by(Job.id.desc() if newest else Job.id).limit(limit + 1)
+        query = (select(Job).options(defer(Job.config_yaml))   # a page of the list: the job's own page has it
+                 .order_by(Job.id.desc() if newest else Job.id).limit(limit + 1))
         if kind:
             query = query.where(Job.kind == kind)
         if state:
@@ -383,17 +396,17 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
         with sessions() as session:
             rows = session.scalars(query).all()
             page = [_job_json(session, job, full=False, artifacts=False) for job in rows[:limit]]
-        return {"jobs": page, "next_cursor": rows[limit - 1].id if len(rows) > limit else None}
+        return FastJSON({"jobs": page, "next_cursor": rows[limit - 1].id if len(rows) > limit else None})
 
     @app.get("/api/jobs/{job_id}", tags=["jobs"])
-    def job(job_id: int, caller: Caller = Authed) -> dict[str, Any]:
+    def job(job_id: int, caller: Caller = Authed) -> FastJSON:
         with sessions() as session:
-            return _job_json(session, _job(session, job_id), full=True)
+            return FastJSON(_job_json(session, _job(session, job_id), full=True))
 
     @app.get("/api/jobs/{job_id}/events", tags=["jobs"])
     def job_events(job_id: int, caller: Caller = Authed, level: str | None = None,
                    limit: int = Query(500, ge=1, le=EVENTS_KEPT + 1),
-                   after: int | None = Query(None, ge=0)) -> dict[str, Any]:
+                   after: int | None = Query(None, ge=0)) -> FastJSON:
         """What the job's loop and the service said, in order (trips, states, warnings, stop, safe, end);
         `after` (an event id) pages on. `level`: comma-separated (info, warning, error)."""
         query = select(JobEvent).where(JobEvent.job_id == job_id).order_by(JobEvent.id).limit(limit)
@@ -404,9 +417,9 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
         with sessions() as session:
             _job(session, job_id)
             rows = session.scalars(query).all()
-        return {"events": [{"id": r.id, "at": _iso(r.at), "t_s": r.t_s, "level": r.level, "kind": r.kind,
-                            "message": r.message} for r in rows],
-                "next_after": rows[-1].id if len(rows) == limit else None}
+        return FastJSON({"events": [{"id": r.id, "at": _iso(r.at), "t_s": r.t_s, "level": r.level, "kind": r.kind,
+                                     "message": r.message} for r in rows],
+                         "next_after": rows[-1].id if len(rows) == limit else None})
 
     @app.get("/api/jobs/{job_id}/artifacts/{name:path}", tags=["jobs"])
     def artifact(job_id: int, name: str, caller: Caller = Authed) -> FileResponse:
@@ -505,7 +518,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
     @app.get("/api/figures", tags=["history"])
     def figures(key: str, caller: Caller = Authed, kind: str | None = None, case: str | None = None,
                 config: str | None = None, controller: str | None = None,
-                limit: int = Query(100, ge=1, le=10_000)) -> dict[str, Any]:
+                limit: int = Query(100, ge=1, le=10_000)) -> FastJSON:
         """One figure across jobs, oldest first (the newest `limit` of them); `config` and `controller`
         keep the jobs that ran that config file or that law (a trend compares like with like)."""
         query = (select(Figure, Job.config_name, Job.controller).join(Job, Job.id == Figure.job_id)
@@ -520,9 +533,9 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
             query = query.where(Job.controller == controller)
         with sessions() as session:
             rows = list(reversed(session.execute(query).all()))
-        return {"key": key, "points": [{"job": r.job_id, "kind": r.kind, "case": r.case, "value": r.value,
-                                        "at": _iso(r.at), "config": config_name, "controller": law}
-                                       for r, config_name, law in rows]}
+        return FastJSON({"key": key, "points": [{"job": r.job_id, "kind": r.kind, "case": r.case, "value": r.value,
+                                                 "at": _iso(r.at), "config": config_name, "controller": law}
+                                                for r, config_name, law in rows]})
 
     @app.get("/api/tokens", tags=["admin"])
     def tokens(caller: Caller = Authed) -> dict[str, Any]:

@@ -291,7 +291,9 @@ def _commission(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, An
                 link.answers.clear()
                 link.tell({"type": "question", "text": f"about to move: {what}"})
                 while not link.answers:
-                    link.answered.wait()
+                    if self.stop_reason:   # an e-stop or cancel while asking: no motion, the step ends here
+                        raise CommissionError(f"{self.stop_reason} while asking: {what}")
+                    link.answered.wait(0.05)
                 answer = link.answers.pop(0)
             link.tell({"type": "answered", "answer": answer})
             if answer != "yes":

@@ -260,7 +260,7 @@ def test_a_simulation_streams_its_cycles_live_and_a_plan_its_cases(service: Serv
 
 def test_a_commissioning_shows_each_step_as_it_completes(service: Service) -> None:
     """`all`: the steps before the first motion (bus, sensors) are in the job's report while the valve
-    step waits for its confirmation; the report said what is still to come, and an event said each step."""
+    step waits for its confirmation; the report says what is still to come, and an event says each step."""
     operator = service.client("operator")
     job = operator.post("/api/jobs", json={"kind": "commission", "step": "all", "sim": True}).json()
     asking = wait_job(operator, job["id"], ("awaiting_confirmation", "failed", "error", "succeeded"), timeout_s=300)
@@ -279,10 +279,13 @@ def test_a_commissioning_shows_each_step_as_it_completes(service: Service) -> No
         time.sleep(0.1)
     assert steps_said == ["bus", "sensors"]
     assert artifacts["report/index.html"]["sha256"] == hashlib.sha256(page.encode()).hexdigest()
-    assert operator.post(f"/api/jobs/{job['id']}/confirm", json={"answer": "no"}).status_code == 200
+    # Cancelled while it asks: the child ends by itself (not killed after the service's grace), its
+    # report rewritten once more at the end and attached afresh.
+    assert operator.post(f"/api/jobs/{job['id']}/cancel").json()["safe"] is True
     done = wait_job(operator, job["id"], ("succeeded", "failed", "error", "cancelled"), timeout_s=120)
+    assert done["state"] == "cancelled", done
     final = operator.get(f"/api/jobs/{job['id']}/artifacts/report/index.html").text
-    assert "Stopped:" in final and "still to come" not in final       # the end rewrote it: attached afresh
+    assert "Stopped:" in final and "while asking: " in final and "still to come" not in final
     sha = {a["name"]: a["sha256"] for a in done["artifacts"]}["report/index.html"]
     assert sha == hashlib.sha256(final.encode()).hexdigest()
 

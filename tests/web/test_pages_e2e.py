@@ -255,6 +255,26 @@ def test_commissioning_questions_are_answered_on_the_job_page_and_the_history_sh
     page.context.close()
 
 
+def test_a_commissioning_report_grows_on_the_job_page_as_each_step_completes(browser, served):
+    """`all` in simulation: while the valve step asks, the page's report already has the bus and sensors
+    steps and says what is still to come; cancelled from the question, the page shows the final report."""
+    operator = served.token("operator")
+    page = sign_in(browser, served, "operator")
+    status, job = served.api("/api/jobs", operator, "POST", {"kind": "commission", "step": "all", "sim": True})
+    assert status == 201, job
+    page.goto(f"{served.base}/job.html?id={job['id']}")
+    page.wait_for_function("!document.getElementById('question').hidden", timeout=120_000)
+    report = page.frame_locator("#report")
+    report.locator("h2", has_text="sensors").wait_for(timeout=60_000)
+    assert report.locator("h2", has_text="bus").count() == 1
+    assert "still to come: valve, stroke, friction, tune" in report.locator("body").inner_text()
+    shoot(page, "job-page-commissioning-step-by-step")
+    page.get_by_role("button", name="Cancel the job").click()
+    report.locator("text=Stopped:").wait_for(timeout=60_000)   # the end's report replaced the partial one
+    assert served.wait_for_job_end(job["id"])["state"] == "cancelled"
+    page.context.close()
+
+
 @pytest.mark.parametrize("path, name", [
     ("/", "rig"), ("/jobs.html", "jobs"), ("/job.html?id=FIRST_RUN", "job"), ("/calibration.html", "calibration"),
     ("/trends.html?key=max_abs_error_m&kind=run", "trends"),

@@ -6,10 +6,21 @@ import uPlot from "../vendor/uplot/uPlot.esm.js";
 const COLORS = { reference: "#777777", position: "#1f77b4", error: "#d62728", a: "#1f77b4", b: "#d62728",
   command: "#ff7f0e" };
 
+// A flat series (a valve held at 0 while the sensors are read) gets a range of 10 % around its value, or
+// 1e-3 (SI: a millimetre) around 0: uPlot's own range for it ran to 100000.
+function yRange(_u, min, max) {
+  if (min === null || max === null) return [-1e-3, 1e-3];
+  if (max - min < 1e-12) {
+    const span = Math.abs(min) > 0 ? Math.abs(min) * 0.1 : 1e-3;
+    return [min - span, max + span];
+  }
+  return uPlot.rangeNum(min, max, 0.1, true);
+}
+
 function opts(title, series, width, axes) {
   return {
     title, width, height: 190, legend: { live: false },
-    scales: { x: { time: false } },
+    scales: { x: { time: false }, y: { range: yRange }, e: { range: yRange } },
     series: [{ label: "t [s]" }, ...series],
     axes: axes || [{ label: "t [s]" }, {}],
     cursor: { drag: { x: false, y: false } },
