@@ -278,7 +278,9 @@ def _commission(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, An
     request = spec["request"]
     steps = list(STEPS) if request["step"] == "all" else [request["step"]]
     calibration = job_dir / "calibration.yaml"
-    config = load(job_dir / "config.yaml", [], calibration)
+    # Each motion's log in the job's folder (its artifacts), not in the service's working directory's runs/.
+    overrides = [f"logging.directory={json.dumps(str(job_dir / 'logs'))}"]
+    config = load(job_dir / "config.yaml", overrides, calibration)
 
     class AskTheService(Session):
         """The "about to move" question goes to the service (awaiting_confirmation) and waits for its answer."""
@@ -317,7 +319,7 @@ def _commission(spec: dict[str, Any], job_dir: Path, link: Link) -> dict[str, An
         link.tell({"type": "report", "step": outcome.results[-1].name, "files": changed})
 
     session = AskTheService(config, sim=request.get("sim", False), progress=True, motion_sinks=motion_sinks)
-    outcome = commission(job_dir / "config.yaml", [], steps, calibration, sim=request.get("sim", False),
+    outcome = commission(job_dir / "config.yaml", overrides, steps, calibration, sim=request.get("sim", False),
                          report_dir=job_dir / "report", session=session, on_step=report_so_far)
     return {"summary": {"steps": steps, "calibration": str(calibration) if calibration.exists() else None},
             "trip": outcome.error, "exit_code": 1 if outcome.error else 0}

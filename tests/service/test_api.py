@@ -267,6 +267,8 @@ def test_a_commissioning_shows_each_step_as_it_completes(service: Service) -> No
     assert asking["state"] == "awaiting_confirmation", asking
     artifacts = {a["name"]: a for a in asking["artifacts"]}
     assert "report/index.html" in artifacts and "calibration.yaml" in artifacts, sorted(artifacts)
+    # the sensors step's motion log is the job's (not left in the service's working directory)
+    assert any(n.startswith("logs/") and "commission-sensors" in n and n.endswith(".mcap") for n in artifacts)
     page = operator.get(f"/api/jobs/{job['id']}/artifacts/report/index.html").text
     assert "<h2>bus</h2>" in page and "<h2>sensors</h2>" in page and "<h2>valve</h2>" not in page
     assert "still to come: valve, stroke, friction, tune" in page
