@@ -44,7 +44,7 @@ MUTATING = ("POST", "PUT", "PATCH", "DELETE")
 class FastJSON(Response):
     """JSON written by pydantic-core (NaN and infinities as null, as FastAPI's own path writes them) for the
     reads every page polls: an answer that is a Response skips FastAPI's check of a `dict[str, Any]` answer,
-    a second trip through the thread pool, and its encoder (a page of 50 jobs: ~12 ms -> see bench/service.py)."""
+    which for a plain function is a second trip through the thread pool (bench/service.py, API under load)."""
 
     media_type = "application/json"
 
