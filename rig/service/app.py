@@ -395,7 +395,8 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
             query = query.where(Job.id < cursor if newest else Job.id > cursor)
         with sessions() as session:
             rows = session.scalars(query).all()
-            page = [_job_json(session, job, full=False, artifacts=False) for job in rows[:limit]]
+            positions = _queue_positions(session) if any(job.state == "queued" for job in rows) else {}
+            page = [_job_json(session, job, full=False, artifacts=False, positions=positions) for job in rows[:limit]]
         return FastJSON({"jobs": page, "next_cursor": rows[limit - 1].id if len(rows) > limit else None})
 
     @app.get("/api/jobs/{job_id}", tags=["jobs"])
@@ -602,7 +603,16 @@ def _job(session, job_id: int) -> Job:
     return row
 
 
-def _job_json(session, job: Job, full: bool, artifacts: bool = True) -> dict[str, Any]:
+def _queue_positions(session) -> dict[int, int]:
+    """Every queued job's place in the queue (1 = next), in the scheduler's order, in one query."""
+    queued = session.scalars(select(Job.id).where(Job.state == "queued")
+                             .order_by(Job.priority.desc(), Job.submitted_at, Job.id)).all()
+    return {job_id: place for place, job_id in enumerate(queued, start=1)}
+
+
+def _job_json(session, job: Job, full: bool, artifacts: bool = True,
+              positions: dict[int, int] | None = None) -> dict[str, Any]:
+    """positions: the queue's places (`_queue_positions`), when a page of jobs is answered at once."""
     request = {k: v for k, v in (job.request or {}).items() if not k.startswith("_")}
     answer: dict[str, Any] = {
         "id": job.id, "kind": job.kind, "state": job.state, "priority": job.priority, "moves_rig": job.moves_rig,
@@ -618,10 +628,7 @@ def _job_json(session, job: Job, full: bool, artifacts: bool = True) -> dict[str
         if job.request and job.request.get("_plan_text"):
             answer["plan_yaml"] = job.request["_plan_text"]
     if job.state == "queued":
-        ahead = session.scalars(select(Job.id).where(
-            Job.state == "queued", (Job.priority > job.priority)
-            | ((Job.priority == job.priority) & (Job.id < job.id)))).all()
-        answer["queue_position"] = len(ahead) + 1
+        answer["queue_position"] = (positions if positions is not None else _queue_positions(session)).get(job.id)
     if artifacts:
         rows = session.scalars(select(Artifact).where(Artifact.job_id == job.id).order_by(Artifact.name)).all()
         answer["artifacts"] = [{"name": a.name, "size": a.size, "sha256": a.sha256,
