@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
 import threading
 import time
@@ -130,7 +131,13 @@ def test_cancel_and_estop_answer_after_the_valve_is_disabled_on_the_bus(netns: N
         assert operator.get(f"/api/jobs/{blocked['id']}").json()["state"] == "queued"
         assert service.client("submitter").post("/api/rig/clear").status_code == 403
         assert operator.post("/api/rig/clear").json()["cleared"]
-        assert wait_job(operator, blocked["id"], ENDED, timeout_s=300)["state"] == "succeeded"
+        done = wait_job(operator, blocked["id"], ENDED, timeout_s=300)
+        assert done["state"] == "succeeded", done
+        cpus = os.sched_getaffinity(0)
+        if len(cpus) >= 2:   # the job's loop took the last CPU, as `rig run` does; the service keeps off it
+            realtime = done["summary"]["realtime"]
+            assert realtime["cpu"] == max(cpus) and realtime["cpu_affinity"], realtime
+            assert max(cpus) not in os.sched_getaffinity(service.process.pid)
 
 
 def test_the_live_stream_gives_state_events_and_cycles_and_a_late_joiner_the_last_second(
