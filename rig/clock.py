@@ -11,6 +11,8 @@ import ctypes.util
 import gc
 import os
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -251,6 +253,23 @@ def release_realtime(report: RealtimeReport) -> None:
     if report.sched_fifo and report._previous_policy is not None:
         policy, priority = report._previous_policy
         _quietly(lambda: os.sched_setscheduler(0, policy, os.sched_param(priority)))
+
+
+@contextmanager
+def outside_realtime(report: RealtimeReport) -> Iterator[None]:
+    """Work that is no cycle (a report's plots between commissioning steps) at the scheduling policy the
+    process had before apply_realtime: seconds of plotting at SCHED_FIFO would hold the loop's CPU into
+    the kernel's RT throttle. CPU and locked memory stay; SCHED_FIFO comes back after."""
+    if not report.sched_fifo or report._previous_policy is None or report.request.priority is None:
+        yield
+        return
+    policy, priority = report._previous_policy
+    fifo = report.request.priority
+    _quietly(lambda: os.sched_setscheduler(0, policy, os.sched_param(priority)))
+    try:
+        yield
+    finally:
+        _quietly(lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo)))
 
 
 def _why(exc: BaseException) -> str:

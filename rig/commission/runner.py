@@ -32,7 +32,7 @@ def commission(config_path: str | Path, overrides: list[str], steps: list[str], 
                on_step: Callable[[CommissionOutcome, list[str]], None] | None = None) -> CommissionOutcome:
     """on_step(outcome so far, the steps still to come): after each step that completed (its calibration
     merged), e.g. for a report as the commissioning goes (the service's job page)."""
-    from rig.clock import release_realtime
+    from rig.clock import outside_realtime, release_realtime
     from rig.process import claim_realtime, stop_on_signals
 
     out = out or sys.stdout
@@ -52,9 +52,14 @@ def commission(config_path: str | Path, overrides: list[str], steps: list[str], 
     granted = claim_realtime(config.loop.realtime, "loop", lockstep=config.loop.lockstep or sim)
     for note in granted.notes:
         print(f"warning: {note}", file=sys.stderr)
+    def between_steps(so_far: CommissionOutcome, still_to_come: list[str]) -> None:
+        if on_step is not None:
+            with outside_realtime(granted):   # no cycle runs: a report's plots at the loop's priority would not do
+                on_step(so_far, still_to_come)
+
     try:
         with stop_on_signals(lambda name: session.request_stop(f"e-stop: {name}")):
-            _run_steps(steps, session, outcome, config_path, overrides, calibration_path, out, on_step)
+            _run_steps(steps, session, outcome, config_path, overrides, calibration_path, out, between_steps)
     finally:
         release_realtime(granted)
     if outcome.error is None:
@@ -69,7 +74,7 @@ def commission(config_path: str | Path, overrides: list[str], steps: list[str], 
 
 def _run_steps(steps: list[str], session: Session, outcome: CommissionOutcome, config_path: str | Path,
                overrides: list[str], calibration_path: Path, out,
-               on_step: Callable[[CommissionOutcome, list[str]], None] | None) -> None:
+               on_step: Callable[[CommissionOutcome, list[str]], None]) -> None:
     for index, name in enumerate(steps):
         print(f"== commission {name}", file=out, flush=True)
         try:
@@ -82,7 +87,7 @@ def _run_steps(steps: list[str], session: Session, outcome: CommissionOutcome, c
         print(format_result(result), file=out, flush=True)
         # The next step works with everything found so far (--set still wins).
         session.replace_config(load(config_path, overrides, calibration_path))
-        if on_step is not None and index + 1 < len(steps):
+        if index + 1 < len(steps):
             on_step(outcome, steps[index + 1:])
 
 

@@ -8,7 +8,7 @@ import os
 import pytest
 
 from logs.summary import format_summary
-from rig.clock import RealtimeRequest, apply_realtime, auto_cpu, realtime_request, release_realtime
+from rig.clock import RealtimeRequest, apply_realtime, auto_cpu, outside_realtime, realtime_request, release_realtime
 from rig.config import load_config
 
 
@@ -82,6 +82,24 @@ def test_granted_options_are_undone_by_release():
     finally:
         release_realtime(report)
     assert os.sched_getscheduler(0) == policy and os.sched_getaffinity(0) == cpus
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE")
+def test_work_outside_the_cycle_runs_at_the_policy_from_before_and_the_loop_gets_fifo_back():
+    policy, cpus = os.sched_getscheduler(0), os.sched_getaffinity(0)
+    report = apply_realtime(realtime_request(realtime("lock_memory=false"), "loop"))
+    try:
+        with outside_realtime(report):
+            assert os.sched_getscheduler(0) == policy
+            assert len(cpus) < 2 or os.sched_getaffinity(0) == {max(cpus)}   # the CPU stays the loop's
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+        assert os.sched_getparam(0).sched_priority == report.request.priority
+    finally:
+        release_realtime(report)
+    assert os.sched_getscheduler(0) == policy
+    refused = apply_realtime(RealtimeRequest(priority=None, gc_mode="enabled"))
+    with outside_realtime(refused):   # nothing was granted: nothing to lower
+        assert os.sched_getscheduler(0) == policy
 
 
 def test_the_summary_table_says_what_was_asked_and_what_was_granted():
