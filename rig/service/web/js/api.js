@@ -37,9 +37,13 @@ function detailText(body, fallback) {
   return fallback;
 }
 
+// A request that gets no answer within this long fails (a poll stuck on a lost connection would stop the
+// page's polling with it); a caller's own signal replaces it.
+const REQUEST_TIMEOUT_MS = 20000;
+
 export async function request(path, { method = "GET", body, signal } = {}) {
   const headers = authHeaders({ Accept: "application/json" });
-  const init = { method, headers, signal };
+  const init = { method, headers, signal: signal || AbortSignal.timeout(REQUEST_TIMEOUT_MS) };
   if (body !== undefined) {
     headers["Content-Type"] = "application/json";
     init.body = JSON.stringify(body);

@@ -90,7 +90,19 @@ async function follow(jobId) {
   following = { id: jobId, stop };
 }
 
+let polling = false;   // one poll at a time: a slow answer makes the next tick wait, not pile up
+
 async function poll() {
+  if (polling) return;
+  polling = true;
+  try {
+    await pollOnce();
+  } finally {
+    polling = false;
+  }
+}
+
+async function pollOnce() {
   try {
     renderState(await get("/api/rig"));
   } catch (error) {
@@ -216,7 +228,7 @@ startPage("rig", async (who) => {
   charts = new LiveCharts(document.getElementById("live-chart"));
   wireForm();
   wire();
+  setInterval(poll, POLL_MS);   // first, so that a first answer slow to come never stops the page's polling
   await poll();
   if (allows(who.role, "submitter")) await setUpForm();
-  setInterval(poll, POLL_MS);
 });
