@@ -189,8 +189,15 @@ def test_the_history_filter_shows_exactly_what_the_api_returns(browser, served):
 
 
 def _a_finished_run(served) -> dict:
+    """The module's first run job, or one run now (that test may have been skipped by the real-time gate)."""
     runs = served.get("/api/jobs?kind=run&state=succeeded", "viewer")["jobs"]
-    assert runs, "no finished run job"
+    if not runs:
+        served.wait_idle()
+        status, job = served.api("/api/jobs", served.token("operator"), "POST", {"kind": "run", "duration_s": 2.0})
+        assert status == 201, job
+        ended = served.wait_for_job_end(job["id"])
+        assert ended["state"] == "succeeded", ended
+        runs = [ended]
     return served.get(f"/api/jobs/{runs[0]['id']}", "viewer")
 
 
