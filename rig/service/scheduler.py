@@ -251,9 +251,9 @@ class Scheduler:
     def _wait_safe(child: ChildJob, timeout_s: float = SAFE_ANSWER_TIMEOUT_S) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if child.safe.wait(0.005) or child.process.poll() is not None:
+            if child.safe.wait(0.005) or child.is_safe():
                 return True
-        return child.safe.is_set()
+        return child.is_safe()
 
     @staticmethod
     async def until_safe(children: list[ChildJob], timeout_s: float = SAFE_ANSWER_TIMEOUT_S) -> bool:
