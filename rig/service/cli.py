@@ -52,7 +52,7 @@ def serve_parser() -> argparse.ArgumentParser:
                                                  "network namespace reached from outside it; a reverse proxy)")
     p.add_argument("--certfile", help="TLS certificate (PEM), with --keyfile")
     p.add_argument("--keyfile", help="TLS key (PEM)")
-    p.add_argument("--health-every", type=float, default=300.0, metavar="S", help="health check period (default 300 s)")
+    p.add_argument("--health-every", type=float, default=300.0, metavar="S", help="health check period (default 300 s; every 10 s while a device is missing)")
     p.add_argument("--confirm-timeout", type=float, default=300.0, metavar="S",
                    help="a commissioning question nobody answers within S seconds cancels the job (default 300)")
     p.add_argument("--no-rig", action="store_true",

@@ -3,7 +3,8 @@ present with its configured identity) and `rig commission CONFIG sensors` (senso
 valve disabled), each as its own process: the service never opens the bus itself.
 
 A device missing or a bus that does not open: the rig is offline (it may come back). A device that
-answers with the wrong identity, or implausible sensors: a fault, latched until an operator clears it.
+answers with the wrong identity, or a sensor check failed twice running: a fault, latched until an
+operator clears it.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 
 SCAN_TIMEOUT_S = 60.0
 SENSORS_TIMEOUT_S = 120.0
+SENSOR_ATTEMPTS = 2     # a fault latches when the check fails twice: once may be the machine holding it up
 
 
 def check(config_path: Path, sensors: bool = True) -> tuple[bool, str, bool]:
@@ -34,15 +36,25 @@ def check(config_path: Path, sensors: bool = True) -> tuple[bool, str, bool]:
         return False, "; ".join(wrong), True
     if not sensors:
         return True, "devices as configured", False
+    failed = ""
+    for _attempt in range(SENSOR_ATTEMPTS):
+        failed = _sensors_fail(config_path)
+        if not failed:
+            return True, "devices as configured, sensors plausible (valve disabled)", False
+    return False, failed, True
+
+
+def _sensors_fail(config_path: Path) -> str:
+    """Why `rig commission CONFIG sensors` failed, or "" when it passed."""
     with tempfile.TemporaryDirectory(prefix="rig-health-") as tmp:
         judged = _rig(["commission", str(config_path), "sensors", "--yes", "--quiet",
                        "--calibration", str(Path(tmp) / "calibration.yaml"),
                        "--set", f"logging.directory={tmp}"], SENSORS_TIMEOUT_S)
     if judged is None:
-        return False, "sensor check did not finish", True
+        return "sensor check did not finish"
     if judged.returncode != 0:
-        return False, _line(judged.stderr) or f"sensor check failed ({judged.returncode})", True
-    return True, "devices as configured, sensors plausible (valve disabled)", False
+        return _line(judged.stderr) or f"sensor check failed ({judged.returncode})"
+    return ""
 
 
 def _rig(args: list[str], timeout_s: float) -> subprocess.CompletedProcess | None:

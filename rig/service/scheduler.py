@@ -52,6 +52,7 @@ class Settings:
     data_dir: Path
     workdir: Path
     health_every_s: float = 300.0
+    offline_retry_s: float = 10.0              # an offline rig (a device not answering) is looked at this often
     confirm_timeout_s: float = 300.0
     health_checks: bool = True
     workers: int = 0
@@ -70,6 +71,7 @@ class Scheduler:
         self.health_line = "not checked yet" if settings.health_checks else "no rig attached (rig serve --no-rig)"
         self.health_at: float | None = None
         self._health_due: str | None = "full"   # "full": bus scan and sensor check; "scan": the scan only
+        self._offline = False          # the last check found a device missing (not a fault): look again soon
         self._lock = threading.RLock()
         self._events_lock = threading.Lock()
         self._wake = threading.Event()
@@ -417,8 +419,7 @@ class Scheduler:
     def _health_if_due(self) -> None:
         if self.rig_job is not None or not self.settings.health_checks:
             return
-        scheduled = self.health_at is not None and time.monotonic() - self.health_at > self.settings.health_every_s
-        need = "full" if scheduled else self._health_due
+        need = "full" if self._check_scheduled() else self._health_due
         if need is None:
             return
         self._health_due = None
@@ -426,8 +427,21 @@ class Scheduler:
 
         ok, line, fault = check(self.settings.config_path, sensors=need == "full")
         self.online, self.health_line, self.health_at = ok, line, time.monotonic()
+        self._offline = not ok and not fault
+        if not ok:
+            log.warning("health check: %s", line)
         if fault:
             self.latch_fault(f"health check: {line}")
+
+    def _check_scheduled(self) -> bool:
+        """The periodic check; sooner while the rig is offline, so a device that comes back (a restart, a
+        bus unplugged for a moment) lets the queue run without waiting for the next period."""
+        if self.health_at is None:
+            return False
+        period = self.settings.health_every_s
+        if self._offline:
+            period = min(period, self.settings.offline_retry_s)
+        return time.monotonic() - self.health_at > period
 
     # ------------------------------------------------------------------ starting
 

@@ -139,7 +139,15 @@ def deadline(network: canopen.Network, deadline_ms: int = 10) -> dict:
             network.send_message(0x200 + NODES["valve_a"], setpoint)
             last = time.perf_counter()
             time.sleep(0.001)
-        status_while_running = int.from_bytes(valve.sdo.upload(0x6041, 0), "little")
+        # the status is read while setpoints keep coming: an SDO round trip longer than the deadline (a
+        # loaded machine) must not be what trips the valve
+        status: list[int] = []
+        reader = threading.Thread(target=lambda: status.append(int.from_bytes(valve.sdo.upload(0x6041, 0), "little")))
+        reader.start()
+        while reader.is_alive():
+            network.send_message(0x200 + NODES["valve_a"], setpoint)
+            time.sleep(0.001)
+        status_while_running = status[0]
         network.send_message(0x200 + NODES["valve_a"], setpoint)
         last = time.perf_counter()
         # Past the deadline the valve goes safe: wait for its EMCY (a hang guard, not a wall-clock claim).

@@ -119,4 +119,6 @@ def wait_job(client: httpx.Client, job_id: int, states: Sequence[str], timeout_s
         if job["state"] in states:
             return job
         time.sleep(0.1)
-    raise TimeoutError(f"job {job_id} still {job['state']} after {timeout_s} s")
+    rig = client.get("/api/rig").json()      # why it waited: offline, a fault, a lease
+    raise TimeoutError(f"job {job_id} still {job['state']} after {timeout_s} s; the rig {rig.get('state')}, "
+                       f"fault {rig.get('fault')!r}, health {rig.get('health')}")

@@ -66,3 +66,34 @@ def test_a_cleared_fault_and_the_schedule_bring_the_full_check_back(scheduler) -
     scheduler.health_at = scheduler.health_at - scheduler.settings.health_every_s - 1
     scheduler._health_if_due()
     assert checks == [True, True, True]
+
+
+def test_an_offline_rig_is_looked_at_again_soon_and_a_fault_is_not(tmp_path: Path, monkeypatch) -> None:
+    answers = [(False, "not answering: valve_a", False), (True, "devices as configured", False),
+               (False, "encoder: wrong identity", True)]
+    checks: list[bool] = []
+
+    def check(config_path: Path, sensors: bool = True) -> tuple[bool, str, bool]:
+        checks.append(sensors)
+        return answers[len(checks) - 1]
+
+    monkeypatch.setattr(health, "check", check)
+    _, sessions = open_store(f"sqlite:///{tmp_path / 'rig.db'}")
+    settings = Settings(config_path=tmp_path / "config.yaml", data_dir=tmp_path, workdir=tmp_path)
+    scheduler = Scheduler(settings, sessions, LiveHub())
+    scheduler._health_if_due()
+    assert not scheduler.online and checks == [True]
+    scheduler._health_if_due()                      # not before the retry time
+    assert checks == [True]
+    scheduler.health_at -= settings.offline_retry_s + 1
+    scheduler._health_if_due()                      # the device is back: online, the full check again
+    assert scheduler.online and checks == [True, True]
+    scheduler.health_at -= settings.offline_retry_s + 1
+    scheduler._health_if_due()                      # online: the next one waits for the period
+    assert checks == [True, True]
+    scheduler.health_at -= settings.health_every_s
+    scheduler._health_if_due()                      # a wrong identity: a fault, latched
+    assert checks == [True, True, True]
+    scheduler.health_at -= settings.offline_retry_s + 1
+    scheduler._health_if_due()                      # a fault waits for an operator, not for the retry
+    assert checks == [True, True, True]

@@ -18,13 +18,15 @@ pytestmark = [pytest.mark.slow, pytest.mark.system, pytest.mark.netns]
 def test_canopen_master_against_the_emulator_process(netns: NetNs) -> None:
     emulator = start_emulator(netns, UDP_CONFIG)
     try:
+        # a 100 ms deadline: two processes on a shared machine are held up for 1-25 ms now and then (and
+        # longer under CI's load); what is checked is the valve's RPDO deadline behaviour, not the scheduler
         done = netns.run([sys.executable, "-m", "tests.plant_emulator.canopen_master", "udp_multicast", UDP_CHANNEL,
-                          "10"], timeout=120, cwd=ROOT)
+                          "100"], timeout=120, cwd=ROOT)
     finally:
         out, _ = stop(emulator)
     assert done.returncode == 0, done.stderr
     results = json.loads(done.stdout.strip().splitlines()[-1])
-    check_results(results)          # the 10 ms default deadline, across processes
+    check_results(results)
     assert "1 deadline trips" in out
 
 
