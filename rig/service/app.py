@@ -97,7 +97,7 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
     app.add_middleware(_Audit, sessions=sessions)   # outside the body limit: a 413 is audited too
     _error_handlers(app)
     _routes(app, settings, sessions, loop_sessions, scheduler, hub, version)
-    add_page_routes(app, settings, sessions, _caller_dependency(sessions))   # before the mount that would shadow them
+    add_page_routes(app, settings, sessions, _caller_dependency(loop_sessions))   # before the mount that would shadow them
     if WEB.is_dir():
         app.mount("/", StaticFiles(directory=WEB, html=True), name="web")
     return app
@@ -120,18 +120,11 @@ def _authenticate(sessions: sessionmaker, request: Request) -> Caller:
     return request.state.caller
 
 
-def _caller_dependency(sessions: sessionmaker):
-    def caller(request: Request) -> Caller:
-        return _authenticate(sessions, request)
-
-    return caller
-
-
-def _caller_on_loop(sessions: sessionmaker):
-    """The same check on the event loop, for the stops: one indexed read of the loop's own connection (no
-    other thread uses it) instead of two hops through a busy thread pool before the signal goes out."""
+def _caller_dependency(loop_sessions: sessionmaker):
+    """The token checked on the event loop: one indexed two-column read of the loop's own connection (no
+    other thread uses it), ~0.05 ms, instead of a hop through the thread pool before the handler's own."""
     async def caller(request: Request) -> Caller:
-        return _authenticate(sessions, request)
+        return _authenticate(loop_sessions, request)
 
     return caller
 
@@ -273,20 +266,20 @@ def _one_line(errors: list[dict[str, Any]]) -> str:
 
 def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessions: sessionmaker,
             scheduler: Scheduler, hub: LiveHub, version: str) -> None:
-    caller_of = _caller_dependency(sessions)
-    Authed = Depends(caller_of)
-    AuthedNow = Depends(_caller_on_loop(loop_sessions))   # the stops: checked on the event loop
+    Authed = Depends(_caller_dependency(loop_sessions))
 
+    # The rig's state is read on the event loop (two small indexed reads): what every page polls answers
+    # without a thread-pool hop.
     @app.get("/api/health", tags=["rig"])
-    def health() -> dict[str, Any]:
+    async def health() -> dict[str, Any]:
         """No token needed (a load balancer, systemd): the service answers and what the rig is doing."""
-        with sessions() as session:
+        with loop_sessions() as session:
             state = scheduler.rig_state(session)
         return {"ok": True, "version": version, "rig": state["state"]}
 
     @app.get("/api/rig", tags=["rig"])
-    def rig(caller: Caller = Authed) -> FastJSON:
-        with sessions() as session:
+    async def rig(caller: Caller = Authed) -> FastJSON:
+        with loop_sessions() as session:
             state = scheduler.rig_state(session)
             state["queued"] = session.scalar(select(func.count()).select_from(Job).where(Job.state == "queued"))
         return FastJSON(state)
@@ -299,7 +292,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
         return {"cleared": was}
 
     @app.post("/api/rig/estop", tags=["rig"])
-    async def estop(request: Request, caller: Caller = AuthedNow) -> dict[str, Any]:
+    async def estop(request: Request, caller: Caller = Authed) -> dict[str, Any]:
         """Whatever runs, at once; answered after the safe command is on the bus. Latches a fault.
         `timing`: when the request reached the handler, each job's signal and its word that the valve is safe."""
         started, received_at = time.perf_counter(), time.time()
@@ -448,7 +441,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
             await asyncio.sleep(0.01)
 
     @app.post("/api/jobs/{job_id}/cancel", tags=["jobs"])
-    async def cancel(job_id: int, request: Request, caller: Caller = AuthedNow) -> dict[str, Any]:
+    async def cancel(job_id: int, request: Request, caller: Caller = Authed) -> dict[str, Any]:
         """Queued: removed. Running: the e-stop path, answered after the safe command is on the bus."""
         received_at = time.time()
         with loop_sessions() as session:
