@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     from playwright.sync_api import sync_playwright
 
     from rig.netns import network_namespace
+    from rig.service.child import LIVE_SAMPLE_HZ
     from tests.web.browser import CHROMIUM, CHROMIUM_ARGS
     from tests.web.served_rig import start_served_rig
 
@@ -74,9 +75,12 @@ def main(argv: list[str] | None = None) -> int:
                         rows.append((f"{tabs} tabs", summary["lateness_p99_s"], summary["lateness_p999_s"],
                                      min(received) if received else 0))
                         if pages:
+                            # redraws per second of live data (its samples come at LIVE_SAMPLE_HZ)
+                            rates = [f / (r / LIVE_SAMPLE_HZ) for f, r in zip(frames, received, strict=True) if r] or [0.0]
                             print(f"         tabs: points received {min(received)}..{max(received)}, frames drawn "
-                                  f"{min(frames)}..{max(frames)}, visible {sum(s['visible'] == 'visible' for s in seen)}"
-                                  f" of {len(seen)}", flush=True)
+                                  f"{min(frames)}..{max(frames)} ({min(rates):.1f}..{max(rates):.1f} per second of "
+                                  f"data), visible {sum(s['visible'] == 'visible' for s in seen)} of {len(seen)}",
+                                  flush=True)
                         print(f"pair {pair + 1}: {tabs:2d} tabs  p99 {summary['lateness_p99_s'] * 1e6:8.1f} us  "
                               f"p99.9 {summary['lateness_p999_s'] * 1e6:8.1f} us", flush=True)
                 browser.close()

@@ -32,7 +32,7 @@ from logs.record import CanFrame, CycleRecord, Event, LoopState, LoopStats
 PR_SET_PDEATHSIG = 1
 SIDE_JOB_NICE = 10           # a job that does not move the rig (simulate, a plan in simulation or on the emulator)
 LIVE_SAMPLE_HZ = 50.0        # cycles reach the clients at most this often
-LIVE_BATCH_S = 0.1           # samples travel in batches this long
+LIVE_BATCH_S = 0.04          # samples travel in batches this long: the pages redraw at 25 Hz
 PIPE_ATOMIC_BYTES = 4096     # POSIX PIPE_BUF: a write this small is whole or not at all
 _TERMINAL = (int(LoopState.STOP), int(LoopState.FAULT))
 SAMPLE_FIELDS = ("t_s", "reference_m", "position_m", "error_m", "pressure_a_pa", "pressure_b_pa", "command_m")

@@ -86,7 +86,7 @@ def test_operator_signs_in_starts_a_run_from_the_form_and_the_live_chart_follows
     job_id = start_from_form(page, 6.0)
     page.wait_for_function("Number(document.getElementById('live-chart').dataset.received) > 0", timeout=120_000)
     first = int(chart_state(page)["received"])
-    # Grows while the run goes (50 Hz batches); waited for, not slept on: a loaded machine delays batches.
+    # Grows while the run goes (25 Hz batches); waited for, not slept on: a loaded machine delays batches.
     page.wait_for_function(f"Number(document.getElementById('live-chart').dataset.received) > {first}",
                            timeout=60_000)
     shoot(page, "rig-page-running")
@@ -98,6 +98,10 @@ def test_operator_signs_in_starts_a_run_from_the_form_and_the_live_chart_follows
     position = run.cycles["position_m"]
     logged_last = float(position[np.isfinite(position)][-1])
     assert abs(float(chart["lastPosition"]) - logged_last) <= 1e-3, (chart, logged_last)
+    # the ended job's chart stays as it is over the next polls (a poll that still named the job followed
+    # it again and cleared the chart: one of ten tabs in bench/web.py showed 0 points)
+    page.wait_for_timeout(2500)
+    assert chart_state(page)["received"] == chart["received"], (chart_state(page), chart)
     page.context.close()
 
 

@@ -18,6 +18,9 @@ const KINDS = [
 let session = null;
 let charts = null;
 let following = null; // {id, stop}
+// The last job followed: its stream ends with the job, and a poll that still names it (the service not yet
+// done with it) must not follow it again, which would clear a chart that is complete.
+let followedId = null;
 let rig = {};
 
 // The rig's job, else the one running beside it (a simulation, a commissioning step on the model).
@@ -42,7 +45,7 @@ function renderState(state) {
   document.getElementById("lease-release").disabled = !mine;
   const jobId = currentJobId(state);
   document.getElementById("cancel-job").disabled = jobId == null;
-  if (jobId != null && (!following || following.id !== jobId)) follow(jobId);
+  if (jobId != null && jobId !== followedId) follow(jobId);
   if (jobId == null && !following) document.getElementById("current-job").textContent = "none";
 }
 
@@ -63,6 +66,7 @@ function showQuestion(payload) {
 }
 
 async function follow(jobId) {
+  followedId = jobId;
   following?.stop();
   charts.clear();
   document.getElementById("live-events").replaceChildren();
