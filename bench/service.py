@@ -17,6 +17,7 @@ import argparse
 import asyncio
 import datetime as dt
 import itertools
+import os
 import tempfile
 import threading
 import time
@@ -45,16 +46,39 @@ def ms(value: float) -> str:
     return f"{value * 1e3:8.2f}"
 
 
-def estop_latency(tries: int) -> None:
-    to_frame: list[float] = []
-    to_answer: list[float] = []
-    stages: dict[str, list[float]] = {k: [] for k in STAGES}
-    late_answers = 0
+class _StopFigures:
+    def __init__(self) -> None:
+        self.to_frame: list[float] = []
+        self.to_answer: list[float] = []
+        self.stages: dict[str, list[float]] = {k: [] for k in STAGES}
+        self.late_answers = 0
+
+    def print(self, title: str) -> None:
+        print(title)
+        print(f"{'':<34}{'p50 ms':>8}{'p99 ms':>9}{'max ms':>9}")
+        print(f"{'POST -> disable frame on the bus':<34}{ms(pct(self.to_frame, 50))} {ms(pct(self.to_frame, 99))} "
+              f"{ms(max(self.to_frame, default=float('nan')))}")
+        print(f"{'POST -> answer':<34}{ms(pct(self.to_answer, 50))} {ms(pct(self.to_answer, 99))} "
+              f"{ms(max(self.to_answer, default=float('nan')))}")
+        print(f"answers that came before the frame: {self.late_answers} (must be 0); goal p99 <= 20 ms")
+        print("where the time goes (consecutive stages; the frame's time is the monitor's kernel receive stamp):")
+        for name, values in self.stages.items():
+            print(f"  {name:<32}{ms(pct(values, 50))} {ms(pct(values, 99))} {ms(max(values, default=float('nan')))}")
+
+
+def estop_latency(tries: int, monitor_nice: int = 0) -> None:
+    """`monitor_nice` > 0: every other pair of tries (a cancel and an e-stop) with the bus monitor at that
+    nice value. Its stamps are the kernel's either way; niced, it leaves the service's CPU to the service, as
+    a rig PC without a Python process reading every frame would."""
+    groups = {0: _StopFigures()} | ({monitor_nice: _StopFigures()} if monitor_nice else {})
     not_stopped: list[str] = []
     with tempfile.TemporaryDirectory() as tmp, network_namespace() as ns, \
             rig_service(ns, Path(tmp)) as (service, monitor):
         operator = service.client("operator")
         for i in range(tries):
+            nice = monitor_nice if monitor_nice and (i // 2) % 2 else 0
+            os.setpriority(os.PRIO_PROCESS, monitor.process.pid, nice)
+            figures = groups[nice]
             wait_rig_state(service, ("idle",))
             before = time.time()
             job = operator.post("/api/jobs", json={"kind": "run", "duration_s": 30}).json()
@@ -72,27 +96,22 @@ def estop_latency(tries: int) -> None:
                 not_stopped.append(f"try {i}: answer {answer.status_code}, job {ended['state']}: {ended.get('reason')}")
                 operator.post("/api/rig/clear")
                 continue
-            to_frame.append(safe - asked)
-            to_answer.append(answered - asked)
+            figures.to_frame.append(safe - asked)
+            figures.to_answer.append(answered - asked)
             timing = answer.json()["timing"][0]
             said = answer.json()
             marks = (asked, said["arrived_at"], said["received_at"], timing["signalled_at"], safe, timing["safe_at"], answered)
             for name, (a, b) in zip(STAGES, itertools.pairwise(marks), strict=True):
-                stages[name].append(b - a)
-            late_answers += safe > answered
+                figures.stages[name].append(b - a)
+            figures.late_answers += safe > answered
             wait_job(operator, job["id"], ENDED)
             if i % 2:
                 operator.post("/api/rig/clear")
     print(f"\n1. cancel / e-stop ({tries} tries, alternating; run jobs against rig emulate in a namespace)")
     for line in not_stopped:
         print(f"  not measured, the run had ended before the stop: {line}")
-    print(f"{'':<34}{'p50 ms':>8}{'p99 ms':>9}{'max ms':>9}")
-    print(f"{'POST -> disable frame on the bus':<34}{ms(pct(to_frame, 50))} {ms(pct(to_frame, 99))} {ms(max(to_frame))}")
-    print(f"{'POST -> answer':<34}{ms(pct(to_answer, 50))} {ms(pct(to_answer, 99))} {ms(max(to_answer))}")
-    print(f"answers that came before the frame: {late_answers} (must be 0); goal p99 <= 20 ms")
-    print("where the time goes (consecutive stages; the frame's time is the monitor's kernel receive stamp):")
-    for name, values in stages.items():
-        print(f"  {name:<32}{ms(pct(values, 50))} {ms(pct(values, 99))} {ms(max(values))}")
+    for nice, figures in groups.items():
+        figures.print(f"bus monitor at nice {nice} ({len(figures.to_frame)} tries)")
 
 
 async def _hammer(url: str, token: str, clients: int, seconds: float,
@@ -295,6 +314,8 @@ def main() -> None:
     parser.add_argument("--history-jobs", type=int, default=100_000)
     parser.add_argument("--pairs", type=int, default=3)
     parser.add_argument("--client-processes", type=int, default=5, help="processes the API clients are spread over")
+    parser.add_argument("--monitor-nice", type=int, default=0,
+                        help="every other pair of stop tries with the bus monitor at this nice value")
     parser.add_argument("--only", choices=("estop", "api", "history", "loop"), action="append")
     args = parser.parse_args()
     only = set(args.only or ("estop", "api", "history", "loop"))
@@ -303,7 +324,7 @@ def main() -> None:
     if "history" in only:
         history_page(args.history_jobs)
     if "estop" in only:
-        estop_latency(args.tries)
+        estop_latency(args.tries, args.monitor_nice)
     if "loop" in only:
         loop_undisturbed(args.pairs)
 

@@ -77,10 +77,11 @@ def main(argv: list[str] | None = None) -> int:
                         if pages:
                             # redraws per second of live data (its samples come at LIVE_SAMPLE_HZ)
                             rates = [f / (r / LIVE_SAMPLE_HZ) for f, r in zip(frames, received, strict=True) if r] or [0.0]
+                            draw_ms = [float(s.get("drawMs") or 0) / max(1, int(s.get("frames") or 0)) for s in seen]
                             print(f"         tabs: points received {min(received)}..{max(received)}, frames drawn "
                                   f"{min(frames)}..{max(frames)} ({min(rates):.1f}..{max(rates):.1f} per second of "
-                                  f"data), visible {sum(s['visible'] == 'visible' for s in seen)} of {len(seen)}",
-                                  flush=True)
+                                  f"data, {statistics.median(draw_ms):.1f} ms each), visible "
+                                  f"{sum(s['visible'] == 'visible' for s in seen)} of {len(seen)}", flush=True)
                         print(f"pair {pair + 1}: {tabs:2d} tabs  p99 {summary['lateness_p99_s'] * 1e6:8.1f} us  "
                               f"p99.9 {summary['lateness_p999_s'] * 1e6:8.1f} us", flush=True)
                 browser.close()

@@ -1,6 +1,7 @@
 """The health check before the first job, between jobs and on a schedule: `rig bus scan` (every device
 present with its configured identity) and `rig commission CONFIG sensors` (sensors plausible with the
-valve disabled), each as its own process: the service never opens the bus itself.
+valve disabled), each as its own process that ends with the service (rig.service.tethered): the service
+never opens the bus itself.
 
 A device missing or a bus that does not open: the rig is offline (it may come back). A device that
 answers with the wrong identity, or a sensor check failed twice running: a fault, latched until an
@@ -10,6 +11,7 @@ operator clears it.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -59,8 +61,8 @@ def _sensors_fail(config_path: Path) -> str:
 
 def _rig(args: list[str], timeout_s: float) -> subprocess.CompletedProcess | None:
     try:
-        return subprocess.run([sys.executable, "-m", "rig.cli", *args], capture_output=True, text=True,
-                              timeout=timeout_s)
+        return subprocess.run([sys.executable, "-m", "rig.service.tethered", str(os.getpid()), *args],
+                              capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
         return None
 

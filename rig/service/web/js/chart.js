@@ -150,10 +150,13 @@ export class LiveCharts {
   }
 
   draw() {
+    const started = performance.now();
     const c = this.columns;
     this.tracking.setData([c.t_s, c.reference, c.position, c.error]);
     this.pressures.setData([c.t_s, c.pressure_a, c.pressure_b]);
     this.command.setData([c.t_s, c.command]);
+    this.drawMs = (this.drawMs || 0) + performance.now() - started;   // what the redraws cost (bench/web.py)
+    this.root.dataset.drawMs = this.drawMs.toFixed(1);
     // for people with a screen reader and for the browser tests: what the chart holds
     const lastPosition = c.position.length ? c.position[c.position.length - 1] : null;
     this.frames = (this.frames || 0) + 1;
