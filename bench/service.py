@@ -34,8 +34,8 @@ from tests.service.server import ROOT, start_service, wait_job
 from tests.system.rig_processes import run_rig
 
 ENDED = ("succeeded", "failed", "error", "cancelled", "interrupted", "expired")
-STAGES = ("POST -> the service's first look", "first look -> handler", "handler -> signal sent", "signal -> disable frame", "frame -> child says safe",
-          "child says safe -> answer")
+STAGES = ("POST -> the service's first look", "first look -> signal sent", "signal -> disable frame",
+          "frame -> child says safe", "child says safe -> answer")
 
 
 def pct(values: list[float], q: float) -> float:
@@ -100,7 +100,7 @@ def estop_latency(tries: int, monitor_nice: int = 0) -> None:
             figures.to_answer.append(answered - asked)
             timing = answer.json()["timing"][0]
             said = answer.json()
-            marks = (asked, said["arrived_at"], said["received_at"], timing["signalled_at"], safe, timing["safe_at"], answered)
+            marks = (asked, said["arrived_at"], timing["signalled_at"], safe, timing["safe_at"], answered)
             for name, (a, b) in zip(STAGES, itertools.pairwise(marks), strict=True):
                 figures.stages[name].append(b - a)
             figures.late_answers += safe > answered

@@ -10,6 +10,8 @@ from __future__ import annotations
 import asyncio
 import datetime as dt
 import json
+import logging
+import re
 import time
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
@@ -25,6 +27,7 @@ from pydantic import BaseModel, Field
 from sqlalchemy import func, select
 from sqlalchemy.orm import defer, sessionmaker
 from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import Headers
 
 from rig.config import ConfigError
 from rig.service import auth
@@ -39,6 +42,7 @@ MAX_BODY_BYTES = 1 << 20
 PAGE_MAX = 500
 KEEPALIVE_S = 15.0
 MUTATING = ("POST", "PUT", "PATCH", "DELETE")
+log = logging.getLogger("rig.service")
 
 
 class FastJSON(Response):
@@ -95,6 +99,7 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
     app.state.scheduler, app.state.sessions, app.state.hub = scheduler, sessions, hub
     app.add_middleware(_BodyLimit)
     app.add_middleware(_Audit, sessions=sessions)   # outside the body limit: a 413 is audited too
+    app.add_middleware(_StopFirst, loop_sessions=loop_sessions, scheduler=scheduler)   # outermost: before all
     _error_handlers(app)
     _routes(app, settings, sessions, loop_sessions, scheduler, hub, version)
     add_page_routes(app, settings, sessions, _caller_dependency(loop_sessions))   # before the mount that would shadow them
@@ -106,14 +111,22 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
 # ----------------------------------------------------------------------- auth
 
 
+def _bearer(authorization: str) -> str | None:
+    scheme, _, presented = authorization.partition(" ")
+    return presented.strip() if scheme.lower() == "bearer" and presented.strip() else None
+
+
+def _may_cancel(caller: Caller | auth.Holder, owner: str | None) -> bool:
+    return owner == caller.name or auth.allows(caller.role, "operator")
+
+
 def _authenticate(sessions: sessionmaker, request: Request) -> Caller:
-    header = request.headers.get("authorization", "")
-    scheme, _, presented = header.partition(" ")
-    if scheme.lower() != "bearer" or not presented.strip():
+    presented = _bearer(request.headers.get("authorization", ""))
+    if presented is None:
         raise HTTPException(401, "a token is needed: Authorization: Bearer TOKEN",
                             headers={"WWW-Authenticate": "Bearer"})
     with sessions() as session:
-        row = auth.token_for(session, presented.strip())
+        row = auth.token_for(session, presented)
     if row is None:
         raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
     request.state.caller = Caller(row.name, row.role)
@@ -179,6 +192,47 @@ async def _too_large(send) -> None:
     await send({"type": "http.response.body", "body": body})
 
 
+class _StopFirst:
+    """A stop's signal before the rest of the app: for `POST /api/rig/estop` (any valid token) and `POST
+    /api/jobs/{id}/cancel` of a running job (its owner or an operator) the token is checked and the child
+    signalled here, ahead of routing, validation and the audit row; the route then runs as before (the
+    children already signalled are not signalled again) and answers once the valve is safe. FastAPI's way
+    from the first look to a handler took p50 4-8 ms, p99 up to 17 ms on a loaded 2-CPU machine.
+    Anything unexpected (no token, a bad one, a database error) leaves the request to the route."""
+
+    def __init__(self, app, loop_sessions: sessionmaker, scheduler: Scheduler) -> None:
+        self.app, self.sessions, self.scheduler = app, loop_sessions, scheduler
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] == "http" and scope["method"] == "POST":
+            stop = _STOP_PATHS.fullmatch(scope["path"])
+            if stop is not None:
+                scope.setdefault("state", {})["arrived_at"] = time.time()   # the service's first look
+                try:
+                    self._signal(scope, None if stop["rig"] else int(stop["job"]))
+                except Exception:  # noqa: BLE001 - the route still runs, answers and audits it
+                    log.exception("the stop's fast path failed; the route handles the request")
+        await self.app(scope, receive, send)
+
+    def _signal(self, scope, job_id: int | None) -> None:
+        presented = _bearer(Headers(scope=scope).get("authorization", ""))
+        if presented is None:
+            return
+        with self.sessions() as session:
+            holder = auth.token_for(session, presented)
+            if holder is None:
+                return
+            if job_id is None:
+                self.scheduler.estop_all(f"e-stop by {holder.name}")
+                return
+            child = self.scheduler.child_of(job_id)
+            if child is not None and _may_cancel(holder, session.scalar(select(Job.owner).where(Job.id == job_id))):
+                self.scheduler.stop_job(child, f"cancelled by {holder.name}")
+
+
+_STOP_PATHS = re.compile(r"/api/(?P<rig>rig/estop)|/api/jobs/(?P<job>[0-9]{1,18})/cancel")
+
+
 class _Audit:
     """One audit row per state-changing request, written before its answer goes out (a client reading the
     audit next finds it), except for a stop (`request.state.audit_after_answer`): the valve first, then the
@@ -191,7 +245,7 @@ class _Audit:
         if scope["type"] != "http" or scope["method"] not in MUTATING:
             await self.app(scope, receive, send)
             return
-        scope.setdefault("state", {})["arrived_at"] = time.time()   # a stop's timing: the service's first look
+        scope.setdefault("state", {}).setdefault("arrived_at", time.time())   # a stop's timing: its first look
         status, written = 500, False
 
         async def write() -> None:
@@ -447,7 +501,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
         with loop_sessions() as session:
             row = _job(session, job_id)
             owner, state = row.owner, row.state
-        if owner != caller.name:
+        if not _may_cancel(caller, owner):
             _need(caller, "operator", "cancelling another's job")
         if state == "queued" and await run_in_threadpool(_dequeue, sessions, job_id, caller.name):
             request.state.audit_detail = f"job {job_id} removed from the queue"

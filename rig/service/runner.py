@@ -65,13 +65,14 @@ class ChildJob:
         return messages
 
     def estop(self, reason: str) -> None:
-        """The commands' own e-stop: SIGTERM (to the group: a plan's case processes too)."""
+        """The commands' own e-stop: SIGTERM (to the group: a plan's case processes too), once."""
         if self.stop_reason is None:
             self.stop_reason = reason
+        if self.signalled_at is not None:
+            return      # once: a stop that comes after another (an e-stop after a cancel) is already under way
         try:
             os.killpg(self.process.pid, signal.SIGTERM)
-            if self.signalled_at is None:
-                self.signalled_at = time.time()
+            self.signalled_at = time.time()
         except ProcessLookupError:
             pass
 

@@ -1,0 +1,90 @@
+"""The stops' fast path (rig.service.app._StopFirst): the child is signalled before the app behind it runs,
+only for a token that may stop it; anything else is left to the route. A recorded scheduler, a real store."""
+
+from __future__ import annotations
+
+import asyncio
+import datetime as dt
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from rig.service import auth
+from rig.service.app import _StopFirst
+from rig.service.store import Job, open_store
+
+
+class RecordedScheduler:
+    def __init__(self) -> None:
+        self.child = SimpleNamespace(job_id=7)
+        self.stops: list[tuple[str, object]] = []
+
+    def estop_all(self, reason: str) -> list:
+        self.stops.append(("estop", reason))
+        return [self.child]
+
+    def child_of(self, job_id: int):
+        return self.child if job_id == self.child.job_id else None
+
+    def stop_job(self, child, reason: str) -> None:
+        self.stops.append(("cancel", reason))
+
+
+@pytest.fixture
+def store(tmp_path: Path):
+    _, sessions = open_store(f"sqlite:///{tmp_path / 'rig.db'}")
+    with sessions() as session:
+        tokens = {name: auth.add_token(session, name, role)
+                  for name, role in (("vic", "viewer"), ("sam", "submitter"), ("olga", "operator"))}
+        session.add(Job(id=7, kind="run", state="running", priority=0, moves_rig=True, owner="sam",
+                        submitted_at=dt.datetime(2026, 12, 21), request={"kind": "run"}, config_name="c.yaml",
+                        config_yaml="", version="t"))
+        session.commit()
+    return sessions, tokens
+
+
+def call(sessions, scheduler, path: str, token: str | None, method: str = "POST") -> list:
+    """The stops the scheduler had been asked for when the app behind the middleware was reached."""
+    seen: list = []
+
+    async def inner(scope, receive, send) -> None:
+        seen.extend(scheduler.stops)
+
+    headers = [(b"authorization", f"Bearer {token}".encode())] if token else []
+    scope = {"type": "http", "method": method, "path": path, "headers": headers}
+    asyncio.run(_StopFirst(inner, sessions, scheduler)(scope, None, None))
+    return seen
+
+
+@pytest.mark.parametrize(("path", "who", "stopped"), [
+    ("/api/rig/estop", "vic", [("estop", "e-stop by vic")]),              # any token may e-stop
+    ("/api/jobs/7/cancel", "sam", [("cancel", "cancelled by sam")]),      # its owner
+    ("/api/jobs/7/cancel", "olga", [("cancel", "cancelled by olga")]),    # an operator
+    ("/api/jobs/7/cancel", "vic", []),                                    # neither: the route answers 403
+    ("/api/jobs/8/cancel", "olga", []),                                   # not running: the route decides
+    ("/api/jobs/7/confirm", "olga", []),                                  # not a stop
+])
+def test_the_signal_goes_before_the_app_only_for_who_may_stop(store, path, who, stopped) -> None:
+    sessions, tokens = store
+    assert call(sessions, RecordedScheduler(), path, tokens[who]) == stopped
+
+
+@pytest.mark.parametrize("token", [None, "rig_not-a-token"])
+def test_no_token_or_a_wrong_one_stops_nothing_here(store, token) -> None:
+    sessions, _ = store
+    assert call(sessions, RecordedScheduler(), "/api/rig/estop", token) == []
+
+
+def test_a_get_of_a_stop_path_is_not_a_stop(store) -> None:
+    sessions, tokens = store
+    assert call(sessions, RecordedScheduler(), "/api/rig/estop", tokens["olga"], method="GET") == []
+
+
+def test_a_failing_store_leaves_the_request_to_the_route(store) -> None:
+    _, tokens = store
+
+    def broken():
+        raise OSError("disk gone")
+
+    assert call(broken, RecordedScheduler(), "/api/rig/estop", tokens["olga"]) == []
