@@ -17,7 +17,6 @@ import argparse
 import asyncio
 import datetime as dt
 import itertools
-import os
 import tempfile
 import threading
 import time
@@ -66,19 +65,13 @@ class _StopFigures:
             print(f"  {name:<32}{ms(pct(values, 50))} {ms(pct(values, 99))} {ms(max(values, default=float('nan')))}")
 
 
-def estop_latency(tries: int, monitor_nice: int = 0) -> None:
-    """`monitor_nice` > 0: every other pair of tries (a cancel and an e-stop) with the bus monitor at that
-    nice value. Its stamps are the kernel's either way; niced, it leaves the service's CPU to the service, as
-    a rig PC without a Python process reading every frame would."""
-    groups = {0: _StopFigures()} | ({monitor_nice: _StopFigures()} if monitor_nice else {})
+def estop_latency(tries: int) -> None:
+    figures = _StopFigures()
     not_stopped: list[str] = []
     with tempfile.TemporaryDirectory() as tmp, network_namespace() as ns, \
             rig_service(ns, Path(tmp)) as (service, monitor):
         operator = service.client("operator")
         for i in range(tries):
-            nice = monitor_nice if monitor_nice and (i // 2) % 2 else 0
-            os.setpriority(os.PRIO_PROCESS, monitor.process.pid, nice)
-            figures = groups[nice]
             wait_rig_state(service, ("idle",))
             before = time.time()
             job = operator.post("/api/jobs", json={"kind": "run", "duration_s": 30}).json()
@@ -110,8 +103,7 @@ def estop_latency(tries: int, monitor_nice: int = 0) -> None:
     print(f"\n1. cancel / e-stop ({tries} tries, alternating; run jobs against rig emulate in a namespace)")
     for line in not_stopped:
         print(f"  not measured, the run had ended before the stop: {line}")
-    for nice, figures in groups.items():
-        figures.print(f"bus monitor at nice {nice} ({len(figures.to_frame)} tries)")
+    figures.print(f"{len(figures.to_frame)} tries measured")
 
 
 async def _hammer(url: str, token: str, clients: int, seconds: float,
@@ -314,8 +306,6 @@ def main() -> None:
     parser.add_argument("--history-jobs", type=int, default=100_000)
     parser.add_argument("--pairs", type=int, default=3)
     parser.add_argument("--client-processes", type=int, default=5, help="processes the API clients are spread over")
-    parser.add_argument("--monitor-nice", type=int, default=0,
-                        help="every other pair of stop tries with the bus monitor at this nice value")
     parser.add_argument("--only", choices=("estop", "api", "history", "loop"), action="append")
     args = parser.parse_args()
     only = set(args.only or ("estop", "api", "history", "loop"))
@@ -324,7 +314,7 @@ def main() -> None:
     if "history" in only:
         history_page(args.history_jobs)
     if "estop" in only:
-        estop_latency(args.tries, args.monitor_nice)
+        estop_latency(args.tries)
     if "loop" in only:
         loop_undisturbed(args.pairs)
 
