@@ -6,7 +6,8 @@
    (loopback, `rig serve --no-rig`): p50/p99 latency and errors;
 3. one page of a --history-job history on SQLite (GET /api/jobs, newest first; a deep cursor; a filter);
 4. the loop undisturbed: lateness p99 and p99.9 of a run job under the service with 5 live-stream
-   clients and 20 pollers at 10 Hz, divided by the same run as a plain `rig run`, alternated --pairs times.
+   clients and 20 pollers at 10 Hz, divided by the same run as a plain `rig run`, alternated --pairs times;
+5. (--only web, issue #20) the live view's cost: 10 browser tabs on the rig page during a run (bench/web.py).
 
     .venv/bin/python -m bench.service [--tries 20] [--clients 50] [--seconds 30] [--history-jobs 100000] [--pairs 3]
 """
@@ -306,7 +307,8 @@ def main() -> None:
     parser.add_argument("--history-jobs", type=int, default=100_000)
     parser.add_argument("--pairs", type=int, default=3)
     parser.add_argument("--client-processes", type=int, default=5, help="processes the API clients are spread over")
-    parser.add_argument("--only", choices=("estop", "api", "history", "loop"), action="append")
+    parser.add_argument("--only", choices=("estop", "api", "history", "loop", "web"), action="append",
+                        help="web: the live view's cost, 10 browser tabs (bench/web.py; not in the default set)")
     args = parser.parse_args()
     only = set(args.only or ("estop", "api", "history", "loop"))
     if "api" in only:
@@ -317,6 +319,10 @@ def main() -> None:
         estop_latency(args.tries)
     if "loop" in only:
         loop_undisturbed(args.pairs)
+    if "web" in only:
+        from bench.web import main as live_view_cost
+
+        live_view_cost(["--tabs", "10", "--pairs", str(args.pairs)])
 
 
 if __name__ == "__main__":
