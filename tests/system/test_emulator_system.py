@@ -113,9 +113,11 @@ print(json.dumps(out), flush=True)
 """
 
 
-def _emulator(popen: Callable[..., subprocess.Popen], config: str, extra: Sequence[str] = ()) -> subprocess.Popen:
+def _emulator(popen: Callable[..., subprocess.Popen], config: str, extra: Sequence[str] = (),
+              duration_s: float = 60.0) -> subprocess.Popen:
+    """duration_s: a guard only (each case ends it with SIGTERM once its client is done)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return popen([PYTHON, "-m", "rig.cli", "emulate", config, "--duration", "60", *extra],
+    return popen([PYTHON, "-m", "rig.cli", "emulate", config, "--duration", f"{duration_s:g}", *extra],
                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
 
 
@@ -130,10 +132,10 @@ def _wait_ready(process: subprocess.Popen, timeout_s: float) -> str:
 
 def _run_case(popen: Callable[..., subprocess.Popen], run: Callable[..., subprocess.CompletedProcess],
               config: str, settings: dict, period_s: float, latency_bound_s: float, ready_timeout_s: float,
-              realtime: bool = True) -> None:
+              realtime: bool = True, duration_s: float = 60.0) -> None:
     """realtime: also the timing figures (answers within five periods, the median latency, how soon the
     valve goes safe), which depend on how loaded the machine is; without it, only what the protocol does."""
-    emulator = _emulator(popen, config)
+    emulator = _emulator(popen, config, duration_s=duration_s)
     try:
         ready = _wait_ready(emulator, ready_timeout_s)
         assert "pre-operational until NMT start" in ready
@@ -209,4 +211,5 @@ def test_emulator_process_over_vcan() -> None:
     # suite's heavy part: 123 of 180 SYNCs answered in time, 180 of 180 on a quiet host): 5 ms cycles, and only
     # what the protocol does over SocketCAN is judged, as over udp_multicast without the real-time mark.
     _run_case(subprocess.Popen, run, "configs/emulator-vcan.yaml", {"interface": "socketcan", "channel": "vcan0"},
-              period_s=5e-3, latency_bound_s=5e-3, ready_timeout_s=120, realtime=False)
+              period_s=5e-3, latency_bound_s=5e-3, ready_timeout_s=120, realtime=False,
+              duration_s=600)   # a slow guest took over 60 s to start the client and run it (a CI trial)

@@ -72,6 +72,7 @@ def test_rig_run_over_vcan(tmp_path: Path) -> None:
         result, emulator_output = run_once(log)
         if result.returncode == 0:
             break
+        assert log.exists(), f"rig run wrote no log (exit {result.returncode}): {result.stderr}"
         stall = (timing_stall(log, max_age_s=GUEST_STALL_S, period_s=0.004, count_skips=False)
                  or emulator_fell_behind(emulator_output))
         assert stall is not None, result.stderr
