@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.system.guest_gate import skip_unless_the_guest_can_run_a_loop
 from tests.system.netns import NetNs
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -203,6 +204,7 @@ def test_emulator_process_over_udp_multicast_in_real_time(netns: NetNs) -> None:
 def test_emulator_process_over_vcan() -> None:
     if not Path("/sys/class/net/vcan0").exists():
         pytest.skip("no vcan0 here (run inside ../shared/tools/uml-vcan/run)")
+    skip_unless_the_guest_can_run_a_loop(0.005)
 
     def run(argv, timeout, **kwargs):
         return subprocess.run(argv, timeout=timeout, **kwargs)

@@ -17,6 +17,7 @@ import pytest
 from logs.reader import read_run
 from logs.record import LoopState
 from rig.config import load_config
+from tests.system.guest_gate import skip_unless_the_guest_can_run_a_loop
 from tests.system.rig_processes import (
     ROOT,
     HostProcesses,
@@ -66,6 +67,7 @@ def test_rig_run_over_vcan(tmp_path: Path) -> None:
     """
     if not Path("/sys/class/net/vcan0").exists():
         pytest.skip("no vcan0 here (run inside ../shared/tools/uml-vcan/run)")
+    skip_unless_the_guest_can_run_a_loop(0.004)
     stalled = []
     for attempt in range(ATTEMPTS):
         log = tmp_path / f"vcan{attempt}.mcap"
