@@ -120,6 +120,14 @@ def _may_cancel(caller: Caller | auth.Holder, owner: str | None) -> bool:
     return owner == caller.name or auth.allows(caller.role, "operator")
 
 
+def _estop_reason(name: str) -> str:      # the fast path and the route say the same
+    return f"e-stop by {name}"
+
+
+def _cancel_reason(name: str) -> str:
+    return f"cancelled by {name}"
+
+
 def _authenticate(sessions: sessionmaker, request: Request) -> Caller:
     presented = _bearer(request.headers.get("authorization", ""))
     if presented is None:
@@ -223,11 +231,11 @@ class _StopFirst:
             if holder is None:
                 return
             if job_id is None:
-                self.scheduler.estop_all(f"e-stop by {holder.name}")
+                self.scheduler.estop_all(_estop_reason(holder.name))
                 return
             child = self.scheduler.child_of(job_id)
             if child is not None and _may_cancel(holder, session.scalar(select(Job.owner).where(Job.id == job_id))):
-                self.scheduler.stop_job(child, f"cancelled by {holder.name}")
+                self.scheduler.stop_job(child, _cancel_reason(holder.name))
 
 
 _STOP_PATHS = re.compile(r"/api/(?P<rig>rig/estop)|/api/jobs/(?P<job>[0-9]{1,18})/cancel")
@@ -350,7 +358,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
         """Whatever runs, at once; answered after the safe command is on the bus. Latches a fault.
         `timing`: when the request reached the handler, each job's signal and its word that the valve is safe."""
         started, received_at = time.perf_counter(), time.time()
-        reason = f"e-stop by {caller.name}"
+        reason = _estop_reason(caller.name)
         children = scheduler.estop_all(reason)            # the signals first: nothing before them but the token
         latched = asyncio.ensure_future(run_in_threadpool(scheduler.latch_fault, reason))   # while valves go safe
         safe = await scheduler.until_safe(children)
@@ -510,7 +518,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
         if child is None:
             raise HTTPException(409, f"job {job_id} has ended already ({state})")
         started = time.perf_counter()
-        scheduler.stop_job(child, f"cancelled by {caller.name}")
+        scheduler.stop_job(child, _cancel_reason(caller.name))
         answer = {"id": job_id, "state": "cancelling", "safe": await scheduler.until_safe([child]),
                   "answered_after_s": time.perf_counter() - started,
                   "received_at": received_at, "arrived_at": getattr(request.state, "arrived_at", received_at),

@@ -23,6 +23,20 @@ def browser() -> Iterator:
         browser.close()
 
 
+@pytest.fixture(scope="module")
+def served(tmp_path_factory) -> Iterator:
+    """A real `rig serve` beside a real `rig emulate` in a private network namespace (one per module)."""
+    from tests.system.conftest import namespace_or_skip
+    from tests.web.served_rig import start_served_rig
+
+    with namespace_or_skip() as ns:
+        rig = start_served_rig(ns, tmp_path_factory.mktemp("served"))
+        try:
+            yield rig
+        finally:
+            rig.forward.close()
+
+
 @pytest.fixture
 def static_page(browser) -> Iterator:
     """A page whose origin serves rig/service/web from disk (no server: the tests' own route)."""

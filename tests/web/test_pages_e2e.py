@@ -12,33 +12,21 @@ from __future__ import annotations
 import json
 import re
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from logs.reader import read_run
-from tests.system.conftest import namespace_or_skip
 from tests.system.rig_processes import last_valve_setpoint
 from tests.web.browser import SCREENSHOTS, colour_count, tab_reaches_every_control, unlabelled_controls
-from tests.web.served_rig import ServedRig, start_served_rig
+from tests.web.served_rig import ServedRig
 
 pytestmark = [pytest.mark.slow, pytest.mark.system, pytest.mark.netns, pytest.mark.realtime]
 
 VIEWPORT = {"width": 1400, "height": 1800}   # tall: a screenshot shows the page as one sees it, sticky header on top
 REVIEW_VIEWPORT = {"width": 1400, "height": 900}   # the viewer draws in software here: fewer pixels
 MIN_COLOURS = 200
-
-
-@pytest.fixture(scope="module")
-def served(tmp_path_factory) -> Iterator[ServedRig]:
-    with namespace_or_skip() as ns:
-        rig = start_served_rig(ns, tmp_path_factory.mktemp("served"))
-        try:
-            yield rig
-        finally:
-            rig.forward.close()
 
 
 def sign_in(browser, served: ServedRig, role: str, path: str = "/", viewport: dict | None = None):

@@ -13,10 +13,9 @@ import numpy as np
 import pytest
 
 from logs.reader import read_run
-from tests.system.conftest import namespace_or_skip
 from tests.web.browser import SCREENSHOTS, colour_count
 from tests.web.firefox import Firefox, unavailable_reason
-from tests.web.served_rig import ServedRig, start_served_rig
+from tests.web.served_rig import ServedRig
 from tests.web.test_pages_e2e import MIN_COLOURS, _a_finished_run
 
 pytestmark = [pytest.mark.slow, pytest.mark.system, pytest.mark.netns, pytest.mark.realtime]
@@ -34,16 +33,6 @@ def firefox() -> Iterator[Firefox]:
         yield browser
     finally:
         browser.close()
-
-
-@pytest.fixture(scope="module")
-def served(tmp_path_factory) -> Iterator[ServedRig]:
-    with namespace_or_skip() as ns:
-        rig = start_served_rig(ns, tmp_path_factory.mktemp("served-firefox"))
-        try:
-            yield rig
-        finally:
-            rig.forward.close()
 
 
 def sign_in(firefox: Firefox, served: ServedRig, role: str, path: str = "/") -> None:
