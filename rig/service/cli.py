@@ -120,7 +120,10 @@ def token_command(args: argparse.Namespace) -> int:
 def serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from rig.config import load_config
+    from rig.config import check_duration, load_config
+
+    check_duration(args.health_every, "--health-every")       # nan, inf, 0 or negative: one line, exit 2
+    check_duration(args.confirm_timeout, "--confirm-timeout")
     from rig.service.app import create_app
     from rig.service.runner import service_cpus
     from rig.service.scheduler import Settings

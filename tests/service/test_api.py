@@ -330,3 +330,12 @@ def test_an_unconfirmed_motion_is_cancelled_after_the_confirm_timeout(tmp_path) 
         assert done["state"] == "cancelled" and "nobody confirmed within 1 s" in done["reason"], done
     finally:
         service.stop()
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "0", "-5"])
+@pytest.mark.parametrize("option", ["--health-every", "--confirm-timeout"])
+def test_a_period_that_is_not_a_positive_finite_number_is_one_line_and_exit_2(tmp_path, option, value) -> None:
+    done = rig("serve", str(ROOT / "configs" / "paper.yaml"), "--no-rig", "--data", str(tmp_path), option, value)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [done.stderr.strip()] and option in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr
