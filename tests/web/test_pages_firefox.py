@@ -66,6 +66,8 @@ def test_firefox_signs_in_and_draws_every_page_without_a_console_error(firefox, 
         firefox.wait_for("document.body.dataset.role === 'operator'")
         firefox.evaluate("new Promise((done) => setTimeout(done, 1500))")   # its first requests answered
         shoot(firefox, path.strip("/").split(".")[0] or "rig")
+        if path.startswith("/job.html"):   # the recording's plots say what they hold
+            firefox.wait_for("document.getElementById('plots-summary').textContent.startsWith('t = ')")
     assert firefox.errors == [], firefox.errors
     assert firefox.evaluate("sessionStorage.getItem('rig.token')") == served.token("operator")
 

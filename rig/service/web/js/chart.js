@@ -158,7 +158,10 @@ export class LiveCharts {
     this.drawMs = (this.drawMs || 0) + performance.now() - started;   // what the redraws cost (bench/web.py)
     this.root.dataset.drawMs = this.drawMs.toFixed(1);
     // for people with a screen reader and for the browser tests: what the chart holds
-    const lastPosition = c.position.length ? c.position[c.position.length - 1] : null;
+    // the last sample that has a position (a recording's final cycle may have none: null)
+    let last = c.position.length - 1;
+    while (last >= 0 && (c.position[last] === null || c.position[last] === undefined)) last--;
+    const lastPosition = last >= 0 ? c.position[last] : null;
     this.frames = (this.frames || 0) + 1;
     this.root.dataset.frames = String(this.frames);
     this.root.dataset.points = String(c.t_s.length);
@@ -167,8 +170,8 @@ export class LiveCharts {
     const label = document.getElementById(this.summaryId);
     if (label) {
       label.textContent = lastPosition === null ? "no cycles yet"
-        : `t = ${c.t_s[c.t_s.length - 1].toFixed(2)} s, position ${(lastPosition * 1e3).toFixed(2)} mm, ` +
-          `reference ${(c.reference[c.reference.length - 1] * 1e3).toFixed(2)} mm (${this.received} points)`;
+        : `t = ${c.t_s[last].toFixed(2)} s, position ${(lastPosition * 1e3).toFixed(2)} mm, ` +
+          `reference ${(Number(c.reference[last]) * 1e3).toFixed(2)} mm (${this.received} points)`;
     }
   }
 }
