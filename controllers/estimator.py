@@ -89,16 +89,20 @@ class TrackingObserver:
         dt = t_s - self._t
         if t_s - self._t_measured > self._max_gap_s:
             return self._across_gap(t_s, dt, position, self._t_measured)
-        if dt > 0.0:  # predict to t (a non-increasing t only corrects)
+        if dt > 0.0:  # predict to t
             self._p += (self._v + 0.5 * self._a * dt) * dt
             self._v += self._a * dt
             self._t = t_s
         if position is not None:
-            residual = position - self._p
+            # A sample from before the estimate's time (it came late): compared with the estimate at
+            # its own time, so one period of motion is not read as a position error.
+            behind = self._t - t_s
+            residual = position - (self._p - (self._v - 0.5 * self._a * behind) * behind)
             self._p += self._l1 * residual
             self._v += self._l2 * residual
             self._a += self._l3 * residual
-            self._t_measured, self._p_measured = t_s, position
+            if t_s > self._t_measured:
+                self._t_measured, self._p_measured = t_s, position
         return self._p, self._v, self._a
 
     def _across_gap(self, t_s: float, dt: float, position: float | None, t_measured: float) -> tuple[float, float, float]:
@@ -164,7 +168,12 @@ class SlidingPolyFit:
             self._estimate = (position, 0.0, 0.0)
             self._t = t_s
             return self._estimate
-        steps = 1 if self._t is None else max(0, round((t_s - self._t) / period))
+        steps = 1 if self._t is None else round((t_s - self._t) / period)
+        if steps < 0:   # a sample for an earlier slot (it came late): it replaces that slot's prediction
+            if position is not None and -steps < n:
+                self._samples[steps - 1] = position
+                self._estimate = self._fit()
+            return self._estimate
         p, v, a = self._estimate
         for step in range(1, steps):  # fill skipped slots with the prediction
             tau = step * period
@@ -175,13 +184,16 @@ class SlidingPolyFit:
             self._t = t_s if self._t is None else self._t + steps * period
         elif position is not None:  # same slot again: replace the newest value
             self._samples[-1] = position
+        self._estimate = self._fit()
+        return self._estimate
+
+    def _fit(self) -> tuple[float, float, float]:
         samples = self._samples
-        self._estimate = (
+        return (
             sum(w * y for w, y in zip(self._wp, samples, strict=True)),
             sum(w * y for w, y in zip(self._wv, samples, strict=True)),
             sum(w * y for w, y in zip(self._wa, samples, strict=True)),
         )
-        return self._estimate
 
     def _push(self, value: float) -> None:
         del self._samples[0]

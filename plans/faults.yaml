@@ -84,19 +84,34 @@ scenarios:
   - name: latency_while_moving
     description: >-
       from 1 s on every sensor frame leaves 1 ms after its SYNC: past the 0.7 ms sensor wait, so each
-      cycle's own answer is counted lost, but it arrives within the next cycle's wait and is taken there
-      (one period old, never stale): the rig rides through on measurements one cycle late
+      cycle's own answer is counted lost, but a later cycle takes it (up to 3 SYNCs old; its counter says
+      when it was sampled, and the estimation puts it at that time): the rig rides through on measurements
+      a cycle late. A rig or emulator a fraction of a millisecond late makes it two cycles, never stale.
     faults: {latency_s: 0.001, latency_after_s: 1.0}
     set: {safety.stale_cycles: 200, trajectory.amplitude_m: 0.45}
     realtime: true
     criteria:
       trip: none
-      frames_lost: {min: 100}   # ~2 per cycle from 1 s on (~2100; ~500 at .ci/run's 4 ms)
-      max_abs_error_m: {max: 0.01}   # tracks as without the fault (1.7 mm here), 6x room for a loaded machine
+      frames_lost: {min: 100}   # ~2 per cycle from 1 s on (~2100)
+      max_abs_error_m: {max: 0.01}   # tracks as without the fault (1.3-1.9 mm here), 5x room for a loaded machine
+
+  - name: latency_two_cycles_while_moving
+    description: >-
+      from 1 s on every sensor frame leaves 2.2 ms after its SYNC, two cycles late and past the next
+      cycle's wait too: the rig takes each answer two SYNCs on, at its own time, and rides through
+      (a rig that took only the last SYNC's answer went blind here: stale after stale_cycles)
+    faults: {latency_s: 0.0022, latency_after_s: 1.0}
+    set: {safety.stale_cycles: 200, trajectory.amplitude_m: 0.45}
+    realtime: true
+    criteria:
+      trip: none
+      frames_lost: {min: 100}
+      max_abs_error_m: {max: 0.01}
 
   - name: latency_stale_while_moving
     description: >-
-      from 1 s on every sensor frame leaves 20 ms after its SYNC, twenty cycles late: no answer is fresh,
+      from 1 s on every sensor frame leaves 20 ms after its SYNC, twenty cycles late: no answer is new enough
+      to take (3 SYNCs at most),
       and the rig trips on staleness after stale_cycles, mid-run (or the valve first on its RPDO
       deadline, EMCY 0x8250: as in frames_lost_while_moving, either is right and the order follows the machine)
     faults: {latency_s: 0.02, latency_after_s: 1.0}

@@ -360,7 +360,7 @@ class EmulatorNode:
         stale = self.params.stale_sync_periods
         if stale and not self.params.lockstep and _queued_s(msg) > stale * self.params.period_s:
             # Held up (a stalled CPU) while SYNCs queued: answering each in turn would keep every
-            # answer behind, and the rig takes an answer at most one cycle late. Answer the newest.
+            # answer behind, and the rig takes an answer at most a few cycles late. Answer the newest.
             self.stats.syncs_stale += 1
             self._advanced_for_next = self._frames_ready = False
             return

@@ -7,7 +7,8 @@ CANopen device (write and read back heartbeat times, RPDO deadline,
 transmission types; check the device type), then boot-up of the rig's
 heartbeat, NMT start and each device's operational heartbeat. Each cycle:
 SYNC, then collect the answers that echo its counter (or give up at the wait
-deadline), setpoint(s) out. While armed, a cycle that sent no setpoint (the
+deadline; an answer to one of the last few SYNCs that came late is taken then,
+with how old it is), setpoint(s) out. While armed, a cycle that sent no setpoint (the
 loop waiting for fresh sensors) repeats the hold setpoint after its SYNC, so
 the valves' RPDO deadline never sees the loop's own pauses.
 
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +36,7 @@ from drivers.bus import BusPort, accept_only, open_bus
 from drivers.catalogue import VALVE_ROLES, roles_for
 from drivers.devices import (
     EmcyMonitor,
+    EncoderMeasurement,
     EStopListener,
     HeartbeatMonitor,
     HeartbeatProducer,
@@ -51,6 +54,11 @@ from rig.clock import Clock
 from rig.rig_io import BusInUseError, DeviceReport, RigIOError, Sample
 
 NAN = math.nan
+# An answer may come after its own cycle's wait (a loaded bus, a late device, a late cycle). Up to this
+# many SYNCs old it is still new information: taken by a later cycle, at its SYNC's time (its counter
+# says when it was sampled), so a wait missed by a fraction of a millisecond does not leave the loop
+# blind for a cycle. Older ones are never used, and safety.stale_cycles counts the cycles without one.
+ANSWER_LAG_SYNCS = 3
 
 
 @dataclass(frozen=True)
@@ -113,8 +121,9 @@ class CanRig:
         self._bits = 0
         self._bits_since = time.perf_counter()
         self._counter = 0
-        self._previous_counter = 0
-        self._used: dict[str, int] = {}
+        self._sync_s = 0.0                           # when this cycle's SYNC went out (the loop's deadline)
+        self._recent_syncs: deque[tuple[int, float]] = deque(maxlen=ANSWER_LAG_SYNCS + 1)   # (counter, sent)
+        self._taken_sync_s: dict[str, float] = {}    # device -> the SYNC time of the last answer taken
         # time.time() base of msg.timestamp -> the loop's perf_counter base
         self._wall_to_perf = time.time() - time.perf_counter()
         self._safe_sent = False
@@ -279,8 +288,9 @@ class CanRig:
             # and every SYNC still follows exactly one setpoint per valve.
             self._send_hold()
         self._setpoint_sent = False
-        self._previous_counter = self._counter
         self._counter = self.sync.send()
+        self._sync_s = now_s
+        self._recent_syncs.append((self._counter, now_s))
         self._cycles_in_window += 1
 
     def _send_hold(self) -> None:
@@ -321,6 +331,7 @@ class CanRig:
             valve_time_s=min(valve_times) if valve_times else NAN,
             fresh_position=fresh_position,
             fresh_pressure=fresh_pressure,
+            position_lag_s=self._lag_s(enc) if fresh_position and enc else 0.0,
             frames_received=received,
             frames_missing=expected - received,
             frames=self._take_frames(),
@@ -340,15 +351,30 @@ class CanRig:
                 f"{self.settings.lockstep_wait_s:g} s of wall time (lockstep waits for every answer: the "
                 f"emulator stopped, stalled, or drops frames, which only a real-time run rides out)")
 
+    def _sent_s(self, counter: int) -> float | None:
+        """When the SYNC with this counter went out, if it is one of the last ANSWER_LAG_SYNCS + 1."""
+        for sent_counter, sent_s in self._recent_syncs:
+            if sent_counter == counter:
+                return sent_s
+        return None
+
+    def _lag_s(self, measurement: EncoderMeasurement) -> float:
+        """How much earlier than this cycle's SYNC the measurement's own SYNC went out (0: this cycle's)."""
+        sent = self._sent_s(measurement.sync_counter)
+        return self._sync_s - sent if sent is not None else 0.0
+
     def _new_enough(self, measurement, device: str) -> bool:
-        """This cycle's answer, or last cycle's arriving late and not used yet (counted missing, not stale)."""
+        """An answer to one of the last ANSWER_LAG_SYNCS + 1 SYNCs, newer than the last one taken.
+
+        One that came after its own cycle's wait is taken by a later cycle (counted missing in its
+        own, not stale): the estimation puts it at its SYNC's time."""
         if measurement is None:
             return False
-        counter = measurement.sync_counter
-        if counter == self._counter or (counter == self._previous_counter and self._used.get(device) != counter):
-            self._used[device] = counter
-            return True
-        return False
+        sent = self._sent_s(measurement.sync_counter)
+        if sent is None or sent <= self._taken_sync_s.get(device, -math.inf):
+            return False
+        self._taken_sync_s[device] = sent
+        return True
 
     def send(self, spool_m: tuple[float, ...], now_s: float) -> None:
         for valve, u in zip(self.valves, spool_m, strict=True):

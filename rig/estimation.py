@@ -5,6 +5,12 @@ Two peers: `TruthEstimation` hands the simulated plant's true state through
 what real sensors give: encoder position (velocity and acceleration come
 from the differentiator of `controllers.estimator`) and chamber pressures
 (held over a missing frame; the staleness check trips on long gaps).
+
+A position may answer the previous cycle's SYNC (it arrived after that cycle's
+wait). It goes into the differentiator at the time it was sampled, and the
+estimate is carried forward to now: fed as if it were now's, a measurement one
+period old beside one that is not reads as twice the velocity for a cycle, and
+the acceleration (the friction compensation's input) jumps far more.
 """
 
 from __future__ import annotations
@@ -54,6 +60,7 @@ class SensorEstimation:
         self._pa = math.nan
         self._pb = math.nan
         self._started = False
+        self._t_estimate = -math.inf      # the time the differentiator's estimate refers to
 
     def observe(self, t: float, sample: Sample) -> None:
         self.estimate(t, sample)
@@ -65,5 +72,10 @@ class SensorEstimation:
         if not self._started and not math.isnan(position):
             self.differentiator.reset(position)
             self._started = True
-        x1, x2, a = self.differentiator.update(t, position)
+        t_sampled = t - sample.position_lag_s if not math.isnan(position) else t
+        x1, x2, a = self.differentiator.update(t_sampled, position)
+        self._t_estimate = max(self._t_estimate, t_sampled)
+        ahead = t - self._t_estimate           # at most one period: carried forward at constant acceleration
+        if ahead > 0.0:
+            x1, x2 = x1 + (x2 + 0.5 * a * ahead) * ahead, x2 + a * ahead
         return State(x1, x2, self._pa, self._pb, a)

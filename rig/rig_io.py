@@ -31,6 +31,9 @@ class Sample:
     valve_time_s: float = NAN
     fresh_position: bool = False
     fresh_pressure: bool = False
+    # A fresh position may answer the previous SYNC (it came after that cycle's wait): how much earlier
+    # than this cycle's SYNC it was sampled. The estimation takes it at that time, not now.
+    position_lag_s: float = 0.0
     frames_received: int = 0
     frames_missing: int = 0
     frames: Sequence[CanFrame] = ()

@@ -103,3 +103,48 @@ def test_lost_positions_stop_the_extrapolation_and_restart_from_the_mean_velocit
     for k in range(42, 60):                       # then it tracks again from there
         _, v, _ = observer.update(t_last + k * T, x_back + (k - 41) * T * 1.5)
     assert abs(v - 1.5) < 0.1
+
+
+def _late_answers(seed: int, cycles: int) -> list[int | None]:
+    """For each cycle, the SYNC whose sample it takes (None: nothing new): each SYNC's answer comes in its
+    own cycle, one or two cycles late, or never (seeded); a cycle takes the newest that has come, once."""
+    rng = np.random.default_rng(seed)
+    arrives = {k: k + int(rng.choice([0, 1, 2], p=[0.5, 0.3, 0.2])) for k in range(cycles) if rng.random() > 0.05}
+    taken, last = [], -1
+    for n in range(cycles):
+        newest = max((k for k, at in arrives.items() if k > last and at <= n and k >= n - 2), default=None)
+        taken.append(newest)
+        last = newest if newest is not None else last
+    return taken
+
+
+def _late_errors(estimator, at_its_own_time: bool, seed: int = 7, t_end: float = 4.0):
+    """rms velocity and acceleration error when samples come late; the estimate compared with the truth at
+    the time it refers to (the newest time the estimator was given)."""
+    estimator.reset(_quantised(0.0))
+    dv, da, newest = [], [], 0.0
+    for n, k in enumerate(_late_answers(seed, int(t_end / T))):
+        t = n * T
+        if k is None:
+            _, v, a = estimator.update(t, None)
+            newest = t
+        else:
+            t_k = k * T if at_its_own_time else t    # not at its own time: the sample read as the cycle's own
+            _, v, a = estimator.update(t_k, _quantised(k * T))
+            newest = max(newest, t_k)
+        if t > 0.3:
+            _, v_true, a_true = _truth(newest)
+            dv.append(v - v_true)
+            da.append(a - a_true)
+    return math.sqrt(np.mean(np.square(dv))), math.sqrt(np.mean(np.square(da)))
+
+
+@pytest.mark.parametrize("make", [lambda: TrackingObserver(), lambda: SlidingPolyFit(EstimatorParams(kind="polyfit"))],
+                         ids=["observer", "polyfit"])
+def test_a_sample_that_came_late_is_taken_at_its_own_time(make):
+    """Answers one or two cycles late, taken after the estimator predicted past their time: as accurate as
+    samples that are merely missing; the same samples read as each cycle's own are far noisier."""
+    rms_v, rms_a = _late_errors(make(), at_its_own_time=True)
+    assert rms_v < 2e-3 and rms_a < 0.1
+    naive_v, naive_a = _late_errors(make(), at_its_own_time=False)
+    assert naive_a > 3 * rms_a and naive_v > rms_v, (rms_v, rms_a, naive_v, naive_a)

@@ -25,7 +25,7 @@ from drivers.protocol import CanProtocol
 from logs.record import LoopState
 from logs.sink import MemorySink
 from rig import build
-from rig.can_io import CanRig
+from rig.can_io import ANSWER_LAG_SYNCS, CanRig
 from rig.clock import SimulatedClock
 from rig.config import ConfigError, RigConfig, load_config
 from rig.emulate import build_node, node_params, open_port
@@ -298,6 +298,44 @@ def test_dbc_devices_need_the_explicit_switch_and_run_without_sdo_with_a_warning
         rig.arm(time.perf_counter())
         assert cycle(rig, 5).fresh_position
         assert set(rig.bringup.identities) == {"pressures", "valve_a"}
+    finally:
+        rig.make_safe()
+        rig.close()
+        emulator.stop()
+
+
+LATE_S = 0.3        # the latency fault: every sensor answer leaves this long after its SYNC
+SETTLE_S = 2 * LATE_S
+PERIOD_S = 1e-3     # the SYNC times the test gives trigger(): the lags follow from them, not from the machine
+
+
+@pytest.mark.parametrize("syncs_later, taken", [(1, True), (ANSWER_LAG_SYNCS, True), (ANSWER_LAG_SYNCS + 1, False)])
+def test_an_answer_that_came_late_is_taken_by_a_later_cycle_at_its_sync_time(syncs_later: int, taken: bool) -> None:
+    """Answers that come after their cycle's wait: the cycle that reads the answer to SYNC k
+    (syncs_later SYNCs on) takes it with its SYNC's age as the lag, up to ANSWER_LAG_SYNCS old, and once only."""
+    config = virtual_config(f"emulator.faults.latency_s={LATE_S}")
+    emulator = Emulator(config)
+    rig = build.can_rig(config)
+    try:
+        rig.configure(time.perf_counter())
+        rig.arm(time.perf_counter())
+        rig.trigger(0, 0.0)                                    # SYNC k: its answers take LATE_S
+        early = rig.collect(0, time.perf_counter() + 0.02)
+        assert not early.fresh_position and not early.fresh_pressure
+        time.sleep(SETTLE_S)                                   # now they are queued, unread
+        for later in range(1, syncs_later + 1):                # SYNCs k+1.. go out; their answers are LATE_S away
+            rig.trigger(later, later * PERIOD_S)
+        sample = rig.collect(syncs_later, time.perf_counter() + 0.02)
+        assert sample.fresh_position is taken and sample.fresh_pressure is taken, sample
+        assert sample.frames_missing >= 2        # its own SYNC unanswered yet: the answers taken are older
+        if taken:
+            assert sample.position_lag_s == pytest.approx(syncs_later * PERIOD_S)
+            assert sample.position_m == pytest.approx(-0.5, abs=1e-2)
+        else:
+            assert sample.position_lag_s == 0.0
+        rig.trigger(syncs_later + 1, (syncs_later + 1) * PERIOD_S)
+        again = rig.collect(syncs_later + 1, time.perf_counter() + 0.02)
+        assert not again.fresh_position and not again.fresh_pressure   # the same answer is never taken twice
     finally:
         rig.make_safe()
         rig.close()

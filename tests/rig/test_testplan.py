@@ -77,7 +77,7 @@ def test_shipped_plans_validate_and_their_configs_load(name: str) -> None:
     for case in cases:
         case_config(case, "sim")
         case_config(case, "emulator")
-    assert len(cases) == {"paper": 10, "faults": 13, "robustness": 60}[name]
+    assert len(cases) == {"paper": 10, "faults": 14, "robustness": 60}[name]
 
 
 def test_lockstep_cases_keep_the_configs_heartbeat_times() -> None:
@@ -197,10 +197,13 @@ def test_a_broken_gain_fails_naming_the_criterion_in_junit_and_table(tmp_path: P
 
 
 def test_faults_in_simulation_are_skipped_and_that_is_no_test(tmp_path: Path, capsys) -> None:
-    code = main(["test", str(PLANS / "faults.yaml"), "--out", str(tmp_path)])
+    plan = PLANS / "faults.yaml"
+    code = main(["test", str(plan), "--out", str(tmp_path)])
     captured = capsys.readouterr()
     assert code == 1
-    assert "13 skipped" in captured.out and "no case ran" in captured.err
+    every = len(expand(load_plan(plan), plan))
+    assert f"{every} cases: 0 passed, 0 failed, 0 errors, {every} skipped" in captured.out
+    assert "no case ran" in captured.err
 
 
 def test_user_errors_are_one_line_exit_2(tmp_path: Path, capsys) -> None:
