@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import datetime as dt
 import itertools
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -160,6 +162,32 @@ def _hammer_from(processes: int, url: str, token: str, clients: int, seconds: fl
     return merged
 
 
+@contextlib.contextmanager
+def _committing(service, rate_hz: float) -> Iterator[None]:
+    """A lease taken and renewed rate_hz times a second (a commit each) for the block; released after."""
+    if not rate_hz:
+        yield
+        return
+    stop = threading.Event()
+
+    def renew() -> None:
+        with service.client("operator") as operator:
+            while not stop.wait(1.0 / rate_hz):
+                operator.post("/api/rig/lease/renew", json={"ttl_s": 60})
+
+    with service.client("operator") as operator:
+        assert operator.post("/api/rig/lease", json={"ttl_s": 60}).status_code == 201
+    writer = threading.Thread(target=renew, daemon=True)
+    writer.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        writer.join(10)
+        with service.client("operator") as operator:
+            operator.delete("/api/rig/lease")
+
+
 def api_under_load(clients: int, seconds: float, processes: int = 5) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         service = start_service(Path(tmp) / "data", ROOT / "configs" / "paper.yaml")
@@ -168,17 +196,22 @@ def api_under_load(clients: int, seconds: float, processes: int = 5) -> None:
                 for _ in range(20):
                     operator.post("/api/jobs", json={"kind": "run", "duration_s": 1})
             modes = {}
-            for rate in (1.0, 5.0, None):   # the rig page polls at 1 Hz; 5x that; as fast as they can
-                modes[rate] = _hammer_from(processes, service.url, service.tokens["viewer"], clients, seconds, rate)
+            # The rig page polls at 1 Hz; 5x that; as fast as they can. The service answers a poll from memory
+            # until the next commit (rig.service.reads): the last mode commits 20 times a second beside it
+            # (a lease renewed), each commit making the next poll of each kind read the database again.
+            for rate, commits_hz in ((1.0, 0.0), (5.0, 0.0), (None, 0.0), (5.0, 20.0)):
+                with _committing(service, commits_hz):
+                    modes[(rate, commits_hz)] = _hammer_from(processes, service.url, service.tokens["viewer"],
+                                                             clients, seconds, rate)
         finally:
             service.stop()
     print(f"\n2. API under load: {clients} concurrent clients for {seconds:g} s each way on loopback "
           f"(rig serve --no-rig; the clients in {processes} asyncio processes on the same CPUs)")
-    print(f"{'clients poll':<16}{'path':<12}{'requests':>10}{'req/s':>8}{'p50 ms':>9}{'p99 ms':>9}{'errors':>8}")
-    for rate, results in modes.items():
-        label = f"at {rate:g} Hz each" if rate else "flat out"
+    print(f"{'clients poll':<28}{'path':<12}{'requests':>10}{'req/s':>8}{'p50 ms':>9}{'p99 ms':>9}{'errors':>8}")
+    for (rate, commits_hz), results in modes.items():
+        label = (f"at {rate:g} Hz each" if rate else "flat out") + (f", {commits_hz:g} commits/s" if commits_hz else "")
         for path, (times, errors) in results.items():
-            print(f"{label:<16}{path:<12}{len(times):>10}{len(times) / seconds:>8.0f}{ms(pct(times, 50))} "
+            print(f"{label:<28}{path:<12}{len(times):>10}{len(times) / seconds:>8.0f}{ms(pct(times, 50))} "
                   f"{ms(pct(times, 99))}{errors:>8}")
     print("goal p99 <= 50 ms, no errors (flat out, the latency is clients / throughput by construction)")
 
@@ -202,20 +235,19 @@ def history_page(jobs: int) -> None:
         try:
             rows = []
             with service.client("viewer") as client:
-                for label, params in (("newest 50", {"limit": 50}), ("deep cursor", {"limit": 50, "cursor": jobs // 2}),
-                                      ("kind=test", {"limit": 50, "kind": "test"}),
-                                      ("since+until", {"limit": 50, "since": "2026-01-01T10:00:00",
-                                                       "until": "2026-01-01T12:00:00"})):
+                for label, params in (("newest 50", {}), ("deep cursor", {"cursor": jobs // 2}),
+                                      ("kind=test", {"kind": "test"}),
+                                      ("since+until", {"since": "2026-01-01T10:00:00", "until": "2026-01-01T12:00:00"})):
                     times = []
-                    for _ in range(21):
-                        started = time.perf_counter()
-                        answer = client.get("/api/jobs", params=params)
+                    for limit in range(40, 61):   # 21 pages that differ: each one read (a page asked again is
+                        started = time.perf_counter()   # answered from memory until the next commit)
+                        answer = client.get("/api/jobs", params={**params, "limit": limit})
                         times.append(time.perf_counter() - started)
-                        assert answer.status_code == 200 and len(answer.json()["jobs"]) == 50
+                        assert answer.status_code == 200 and len(answer.json()["jobs"]) == limit
                     rows.append((label, times))
         finally:
             service.stop()
-    print(f"\n3. one page of a {jobs}-job history on SQLite (21 requests each, HTTP included)")
+    print(f"\n3. one page of a {jobs}-job history on SQLite (21 pages each, 40-60 jobs, each read; HTTP included)")
     print(f"{'page':<14}{'p50 ms':>9}{'max ms':>9}")
     for label, times in rows:
         print(f"{label:<14}{ms(pct(times, 50))} {ms(max(times))}")

@@ -24,7 +24,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import defer, sessionmaker
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import Headers
@@ -34,7 +34,8 @@ from rig.service import auth
 from rig.service.jobs import JobRequest, moves_rig, prepare
 from rig.service.live import LiveHub
 from rig.service.pages_api import add_page_routes
-from rig.service.scheduler import ACTIVE, EVENTS_KEPT, FINAL, Scheduler, Settings, stop_timing
+from rig.service.reads import PolledReads
+from rig.service.scheduler import ACTIVE, EVENTS_KEPT, FINAL, Scheduler, Settings, StoredFacts, stop_timing
 from rig.service.store import Artifact, Audit, Figure, Job, JobEvent, Token, make_engine, open_store, utcnow
 
 WEB = Path(__file__).resolve().parent / "web"
@@ -79,6 +80,7 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
     """The service's app around its store and scheduler (started and stopped with the app)."""
     _, sessions = open_store(db_url)
     loop_sessions = sessionmaker(make_engine(db_url), expire_on_commit=False)   # the event loop's own reads
+    reads = PolledReads(sessions, loop_sessions)
     hub = LiveHub()
     scheduler = Scheduler(settings, sessions, hub)
     if not version:
@@ -101,8 +103,8 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
     app.add_middleware(_Audit, sessions=sessions)   # outside the body limit: a 413 is audited too
     app.add_middleware(_StopFirst, loop_sessions=loop_sessions, scheduler=scheduler)   # outermost: before all
     _error_handlers(app)
-    _routes(app, settings, sessions, loop_sessions, scheduler, hub, version)
-    add_page_routes(app, settings, sessions, _caller_dependency(loop_sessions))   # before the mount that would shadow them
+    _routes(app, settings, sessions, loop_sessions, reads, scheduler, hub, version)
+    add_page_routes(app, settings, sessions, _caller_dependency(loop_sessions, reads))   # before the mount that would shadow them
     if WEB.is_dir():
         app.mount("/", StaticFiles(directory=WEB, html=True), name="web")
     return app
@@ -128,24 +130,29 @@ def _cancel_reason(name: str) -> str:
     return f"cancelled by {name}"
 
 
-def _authenticate(sessions: sessionmaker, request: Request) -> Caller:
+def _authenticate(sessions: sessionmaker, reads: PolledReads, request: Request) -> Caller:
     presented = _bearer(request.headers.get("authorization", ""))
     if presented is None:
         raise HTTPException(401, "a token is needed: Authorization: Bearer TOKEN",
                             headers={"WWW-Authenticate": "Bearer"})
-    with sessions() as session:
-        row = auth.token_for(session, presented)
+
+    def check() -> auth.Holder | None:
+        with sessions() as session:
+            return auth.token_for(session, presented)
+
+    row = reads.tokens.get_or_read(auth.hash_token(presented), check)
     if row is None:
         raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
     request.state.caller = Caller(row.name, row.role)
     return request.state.caller
 
 
-def _caller_dependency(loop_sessions: sessionmaker):
+def _caller_dependency(loop_sessions: sessionmaker, reads: PolledReads):
     """The token checked on the event loop: one indexed two-column read of the loop's own connection (no
-    other thread uses it), ~0.05 ms, instead of a hop through the thread pool before the handler's own."""
+    other thread uses it), instead of a hop through the thread pool before the handler's own; a token
+    seen within TOKEN_RECHECK_S and no commit since is not read again (rig.service.reads)."""
     async def caller(request: Request) -> Caller:
-        return _authenticate(loop_sessions, request)
+        return _authenticate(loop_sessions, reads, request)
 
     return caller
 
@@ -327,24 +334,26 @@ def _one_line(errors: list[dict[str, Any]]) -> str:
 
 
 def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessions: sessionmaker,
-            scheduler: Scheduler, hub: LiveHub, version: str) -> None:
-    Authed = Depends(_caller_dependency(loop_sessions))
+            reads: PolledReads, scheduler: Scheduler, hub: LiveHub, version: str) -> None:
+    Authed = Depends(_caller_dependency(loop_sessions, reads))
 
-    # The rig's state is read on the event loop (two small indexed reads): what every page polls answers
-    # without a thread-pool hop.
+    def rig_state() -> dict[str, Any]:
+        """On the event loop: the stored facts (two small indexed reads, or none since the last commit)
+        and what the scheduler holds. What every page polls answers without a thread-pool hop."""
+        def stored() -> StoredFacts:
+            with loop_sessions() as session:
+                return scheduler.stored_facts(session)
+
+        return scheduler.rig_state_from(reads.rig.get_or_read("rig", stored))
+
     @app.get("/api/health", tags=["rig"])
     async def health() -> dict[str, Any]:
         """No token needed (a load balancer, systemd): the service answers and what the rig is doing."""
-        with loop_sessions() as session:
-            state = scheduler.rig_state(session)
-        return {"ok": True, "version": version, "rig": state["state"]}
+        return {"ok": True, "version": version, "rig": rig_state()["state"]}
 
     @app.get("/api/rig", tags=["rig"])
     async def rig(caller: Caller = Authed) -> FastJSON:
-        with loop_sessions() as session:
-            state = scheduler.rig_state(session)
-            state["queued"] = session.scalar(select(func.count()).select_from(Job).where(Job.state == "queued"))
-        return FastJSON(state)
+        return FastJSON(rig_state())
 
     @app.post("/api/rig/clear", tags=["rig"])
     def clear(request: Request, caller: Caller = Authed) -> dict[str, Any]:
@@ -422,13 +431,20 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
         return answer
 
     @app.get("/api/jobs", tags=["jobs"])
-    def jobs(caller: Caller = Authed, kind: str | None = None, state: str | None = None,
+    async def jobs(caller: Caller = Authed, kind: str | None = None, state: str | None = None,
              since: dt.datetime | None = None, until: dt.datetime | None = None, config: str | None = None,
              controller: str | None = None, owner: str | None = None,
              order: str = Query("newest", pattern="^(newest|oldest)$"),
-             limit: int = Query(50, ge=1, le=PAGE_MAX), cursor: int | None = Query(None, ge=1)) -> FastJSON:
+             limit: int = Query(50, ge=1, le=PAGE_MAX), cursor: int | None = Query(None, ge=1)) -> Response:
         """Newest first (order=oldest: in submission order); `next_cursor` pages on. `controller` is the
         job list's (`eq16`, `eq16 + observer`); `state`: comma-separated."""
+        key = (kind, state, since, until, config, controller, owner, order, limit, cursor)
+        return Response(await reads.job_pages.get_or_read_in_thread(key, lambda: job_page(*key)),
+                        media_type="application/json")
+
+    def job_page(kind: str | None, state: str | None, since: dt.datetime | None, until: dt.datetime | None,
+                 config: str | None, controller: str | None, owner: str | None, order: str, limit: int,
+                 cursor: int | None) -> bytes:
         newest = order == "newest"
         query = (select(Job).options(defer(Job.config_yaml))   # a page of the list: the job's own page has it
                  .order_by(Job.id.desc() if newest else Job.id).limit(limit + 1))
@@ -452,7 +468,8 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
             rows = session.scalars(query).all()
             positions = _queue_positions(session) if any(job.state == "queued" for job in rows) else {}
             page = [_job_json(session, job, full=False, artifacts=False, positions=positions) for job in rows[:limit]]
-        return FastJSON({"jobs": page, "next_cursor": rows[limit - 1].id if len(rows) > limit else None})
+        return pydantic_core.to_json({"jobs": page, "next_cursor": rows[limit - 1].id if len(rows) > limit else None},
+                                     inf_nan_mode="null")
 
     @app.get("/api/jobs/{job_id}", tags=["jobs"])
     def job(job_id: int, caller: Caller = Authed) -> FastJSON:

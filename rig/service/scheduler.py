@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from rig.service.live import LiveHub
@@ -58,6 +58,16 @@ class Settings:
     workers: int = 0
     scheduler_address: str | None = None
     child_cpus: frozenset[int] | None = None   # the jobs' CPUs when the service's own are fewer
+
+
+@dataclass(frozen=True)
+class StoredFacts:
+    """The rig's state as the database holds it: a latched fault, a lease, how many jobs wait."""
+
+    fault: str | None
+    lease_holder: str | None
+    lease_expires_at: dt.datetime | None
+    queued: int
 
 
 class Scheduler:
@@ -128,9 +138,19 @@ class Scheduler:
     # --------------------------------------------------------- the rig's state
 
     def rig_state(self, session: Session) -> dict[str, Any]:
+        return self.rig_state_from(self.stored_facts(session))
+
+    def stored_facts(self, session: Session) -> StoredFacts:
+        """What the rig's state takes from the database (a poll may reuse it until the next commit)."""
         row = self._rig_row(session)
-        lease = self._live_lease(row)
-        if row.fault:
+        queued = session.scalar(select(func.count()).select_from(Job).where(Job.state == "queued")) or 0
+        return StoredFacts(row.fault, row.lease_holder, row.lease_expires_at, queued)
+
+    def rig_state_from(self, facts: StoredFacts) -> dict[str, Any]:
+        """The rig's state: the stored facts with what this process holds (the jobs it runs, the last
+        health check) and the clock (a lease ends at its time, not at a commit)."""
+        lease = bool(facts.lease_holder and facts.lease_expires_at and facts.lease_expires_at > utcnow())
+        if facts.fault:
             state = "fault"
         elif self.rig_job is not None:
             state = "busy"
@@ -142,12 +162,13 @@ class Scheduler:
             state = "idle"
         running = self.rig_job.job_id if self.rig_job else None
         return {
-            "state": state, "fault": row.fault, "job": running,
+            "state": state, "fault": facts.fault, "job": running,
             "side_job": self.side_job.job_id if self.side_job else None,
-            "lease": {"holder": row.lease_holder, "expires_at": _iso(row.lease_expires_at)} if lease else None,
+            "lease": {"holder": facts.lease_holder, "expires_at": _iso(facts.lease_expires_at)} if lease else None,
             "health": {"ok": self.online, "line": self.health_line,
                        "age_s": None if self.health_at is None else time.monotonic() - self.health_at},
             "config": str(self.settings.config_path),
+            "queued": facts.queued,
         }
 
     @staticmethod

@@ -339,3 +339,35 @@ def test_a_period_that_is_not_a_positive_finite_number_is_one_line_and_exit_2(tm
     assert done.returncode == 2, done.stderr
     assert done.stderr.strip().splitlines() == [done.stderr.strip()] and option in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_what_pages_poll_shows_a_change_at_the_next_poll(service: Service) -> None:
+    """/api/rig and /api/jobs answer from memory between commits (rig.service.reads): a job submitted
+    between two polls is in the second, and the queue count with it."""
+    with service.client("operator") as client:
+        for _ in range(3):      # polled as a page does: the later answers come from memory
+            before_rig, before_jobs = client.get("/api/rig").json(), client.get("/api/jobs").json()["jobs"]
+        job = client.post("/api/jobs", json={"kind": "run", "duration_s": 1}).json()    # offline: it waits
+        assert client.get("/api/rig").json()["queued"] == before_rig["queued"] + 1
+        listed = client.get("/api/jobs").json()["jobs"]
+        assert listed[0]["id"] == job["id"] and len(listed) == len(before_jobs) + 1
+        assert client.get("/api/jobs", params={"state": "queued"}).json()["jobs"][0]["id"] == job["id"]
+        assert client.post(f"/api/jobs/{job['id']}/cancel").status_code == 200
+        assert client.get("/api/jobs").json()["jobs"][0]["state"] == "cancelled"
+        assert client.get("/api/rig").json()["queued"] == before_rig["queued"]
+
+
+def test_a_revoked_token_that_was_in_use_is_refused_within_the_recheck_time(service: Service) -> None:
+    from rig.service.reads import TOKEN_RECHECK_S
+
+    extra = rig("serve", "token", "add", "temp", "--role", "viewer", "--data", str(service.data)).stdout.strip()
+    with httpx.Client(base_url=service.url, headers={"Authorization": f"Bearer {extra}"}) as temp:
+        assert temp.get("/api/rig").status_code == 200        # checked, and remembered
+        assert rig("serve", "token", "revoke", "temp", "--data", str(service.data)).returncode == 0   # another process
+        time.sleep(TOKEN_RECHECK_S + 0.5)
+        assert temp.get("/api/rig").status_code == 401
+    other = service.client("admin").post("/api/tokens", json={"name": "temp2", "role": "viewer"}).json()["token"]
+    with httpx.Client(base_url=service.url, headers={"Authorization": f"Bearer {other}"}) as temp2:
+        assert temp2.get("/api/rig").status_code == 200
+        assert service.client("admin").delete("/api/tokens/temp2").status_code == 200     # through the API
+        assert temp2.get("/api/rig").status_code == 401                                      # at once
