@@ -83,6 +83,8 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
     reads = PolledReads(sessions, loop_sessions)
     hub = LiveHub()
     scheduler = Scheduler(settings, sessions, hub)
+    with sessions() as session:
+        scheduler.stored_facts(session)   # the rig's row exists before the scheduler's thread and the first poll
     if not version:
         from rig.run_log import software_version
 

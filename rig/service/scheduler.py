@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from rig.service.live import LiveHub
@@ -177,7 +178,12 @@ class Scheduler:
         if row is None:
             row = RigState(id=1)
             session.add(row)
-            session.commit()
+            try:
+                session.commit()
+            except IntegrityError:    # another thread made it first (a poll beside the scheduler's start)
+                session.rollback()
+                row = session.get(RigState, 1)
+                assert row is not None
         return row
 
     @staticmethod

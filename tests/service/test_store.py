@@ -62,3 +62,26 @@ def test_a_database_of_the_first_schema_keeps_its_history_through_the_upgrade(tm
     assert "job_events" in inspect(engine).get_table_names()
     downgrade(engine, "0001")
     assert "job_events" not in inspect(engine).get_table_names()
+
+
+def test_the_rig_row_made_by_another_thread_first_is_no_error(tmp_path) -> None:
+    """The rig's row is made on first use; a poll and the scheduler's thread may both find it missing.
+    The one that commits second reads the other's row (it once answered that poll 500, UNIQUE rig_state.id)."""
+    from sqlalchemy import event
+
+    from rig.service.scheduler import Scheduler
+    from rig.service.store import RigState
+
+    _, sessions = open_store(f"sqlite:///{tmp_path / 'rig.db'}")
+    with sessions() as late:
+        def another_thread_first(_session) -> None:
+            if late.info.setdefault("raced", False):
+                return
+            late.info["raced"] = True
+            with sessions() as first:
+                first.add(RigState(id=1, fault="made by the other"))
+                first.commit()
+
+        event.listen(late, "before_commit", another_thread_first)
+        row = Scheduler._rig_row(late)
+    assert row.fault == "made by the other"
