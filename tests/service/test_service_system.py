@@ -196,7 +196,9 @@ def test_sigkill_mid_run_interrupts_the_job_recovers_its_log_and_runs_the_queue_
         killed = time.time()
         service.kill()
         # the child's e-stop path (it dies with the service) or else the valve's own heartbeat consumer
-        safe = monitor.safe_after(killed, timeout_s=5, valve_own=True)
+        # The wait is for the monitor to report (a normal-priority process, starved on a loaded machine beside
+        # the FIFO loop and emulator: seen once at 25 % steal); the verdict is the frame's kernel stamp.
+        safe = monitor.safe_after(killed, timeout_s=30, valve_own=True)
         assert safe is not None and safe - killed <= 0.3 + 0.2, (killed, safe)   # within the valve's consumer time
         service.restart()
         wait_ready(service)
