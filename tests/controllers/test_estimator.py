@@ -20,18 +20,28 @@ def _quantised(t):
     return round(_truth(t)[0] / Q) * Q
 
 
-def _errors(estimator, drop_every=0, t_end=4.0):
-    estimator.reset(_quantised(0.0))
+def _rms_errors(estimates):
+    """rms velocity and acceleration error of (cycle time, time the estimate refers to, v, a), after 0.3 s."""
     dv, da = [], []
-    for n in range(int(t_end / T)):
-        t = n * T
-        missing = drop_every and n % drop_every == 0 and n > 0
-        _, v, a = estimator.update(t, None if missing else _quantised(t))
+    for t, t_of_estimate, v, a in estimates:
         if t > 0.3:
-            _, v_true, a_true = _truth(t)
+            _, v_true, a_true = _truth(t_of_estimate)
             dv.append(v - v_true)
             da.append(a - a_true)
     return math.sqrt(np.mean(np.square(dv))), math.sqrt(np.mean(np.square(da)))
+
+
+def _errors(estimator, drop_every=0, t_end=4.0):
+    estimator.reset(_quantised(0.0))
+
+    def estimates():
+        for n in range(int(t_end / T)):
+            t = n * T
+            missing = drop_every and n % drop_every == 0 and n > 0
+            _, v, a = estimator.update(t, None if missing else _quantised(t))
+            yield t, t, v, a
+
+    return _rms_errors(estimates())
 
 
 @pytest.mark.parametrize("make", [lambda: TrackingObserver(), lambda: SlidingPolyFit(EstimatorParams(kind="polyfit"))],
@@ -122,21 +132,21 @@ def _late_errors(estimator, at_its_own_time: bool, seed: int = 7, t_end: float =
     """rms velocity and acceleration error when samples come late; the estimate compared with the truth at
     the time it refers to (the newest time the estimator was given)."""
     estimator.reset(_quantised(0.0))
-    dv, da, newest = [], [], 0.0
-    for n, k in enumerate(_late_answers(seed, int(t_end / T))):
-        t = n * T
-        if k is None:
-            _, v, a = estimator.update(t, None)
-            newest = t
-        else:
-            t_k = k * T if at_its_own_time else t    # not at its own time: the sample read as the cycle's own
-            _, v, a = estimator.update(t_k, _quantised(k * T))
-            newest = max(newest, t_k)
-        if t > 0.3:
-            _, v_true, a_true = _truth(newest)
-            dv.append(v - v_true)
-            da.append(a - a_true)
-    return math.sqrt(np.mean(np.square(dv))), math.sqrt(np.mean(np.square(da)))
+
+    def estimates():
+        newest = 0.0
+        for n, k in enumerate(_late_answers(seed, int(t_end / T))):
+            t = n * T
+            if k is None:
+                _, v, a = estimator.update(t, None)
+                newest = t
+            else:
+                t_k = k * T if at_its_own_time else t    # not at its own time: the sample read as the cycle's own
+                _, v, a = estimator.update(t_k, _quantised(k * T))
+                newest = max(newest, t_k)
+            yield t, newest, v, a
+
+    return _rms_errors(estimates())
 
 
 @pytest.mark.parametrize("make", [lambda: TrackingObserver(), lambda: SlidingPolyFit(EstimatorParams(kind="polyfit"))],
