@@ -1,6 +1,6 @@
 """Verdicts that do not depend on the machine's speed (issue #21): one plan, N runs idle, N with CPU hogs.
 
-    python -m bench.verdicts [--runs N] [--hogs H] [--plan plans/faults.yaml] [--out DIR]
+    python -m bench.verdicts [--runs N] [--hogs H] [--plan plans/faults.yaml] [--only GLOB] [--out DIR]
 
 Runs `rig test PLAN --target emulator` (the command a user runs, as a child process) N times on the
 machine as it is, then N times with H CPU hogs beside it (`yes > /dev/null` each, started here and
@@ -133,11 +133,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--plan", default=str(PLANS / "faults.yaml"))
     parser.add_argument("--out", default=None, help="per-run outputs (default runs/bench-verdicts-DATE)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="passed on to rig test")
+    parser.add_argument("--only", action="append", default=[], metavar="GLOB", help="passed on to rig test: these cases")
     args = parser.parse_args(argv)
     if args.runs < 1 or args.hogs < 0:
         parser.error("--runs must be >= 1 and --hogs >= 0")
     out = Path(args.out or ROOT / "runs" / f"bench-verdicts-{time.strftime('%Y%m%d-%H%M%S')}")
     extra = [item for key_value in args.set for item in ("--set", key_value)]
+    extra += [item for glob in args.only for item in ("--only", glob)]
     runs: list[PlanRun] = []
     for hogs, name in ((0, "idle"), (args.hogs, "hogs")):
         for i in range(1, args.runs + 1):

@@ -79,7 +79,7 @@ scenarios:
     faults: {drop_rate: 1.0, drop_after_s: 1.0}
     realtime: true
     criteria:
-      trip: [sensor stale, EMCY 0x8250]
+      trip: [sensor stale, error code 0x8250]   # the rig says "EMCY from valve_a (node 0x30): error code 0x8250"
 
   - name: latency_while_moving
     description: >-
@@ -117,7 +117,7 @@ scenarios:
     faults: {latency_s: 0.02, latency_after_s: 1.0}
     realtime: true
     criteria:
-      trip: [sensor stale, EMCY 0x8250]
+      trip: [sensor stale, error code 0x8250]   # the rig says "EMCY from valve_a (node 0x30): error code 0x8250"
 
   # -- bus faults (issue #21): a device gone bus-off, a babbling node ---------------------------------------
   - name: bus_off

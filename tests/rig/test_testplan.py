@@ -270,3 +270,17 @@ def test_sweep_of_a_config_writes_a_table_and_a_heatmap(tmp_path: Path, capsys) 
     errors = {(r["emulator.plant.mass_kg"], r["emulator.plant.friction.static_n"]): float(r["rms_error_m"]) for r in rows}
     assert errors[("12", "45")] > errors[("12", "0")]          # friction the controller does not know costs
     assert plot.stat().st_size > 10_000 and plot.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("name", ["frames_lost_while_moving", "latency_stale_while_moving"])
+def test_either_protection_passes_the_cases_that_allow_both(name: str) -> None:
+    """Staleness or the valve's own RPDO deadline, whichever the machine makes first: both as the rig says them
+    (the EMCY's wording is tests/rig/test_can_io.py's)."""
+    from rig.testplan.verdict import _trip_check
+
+    plan = PLANS / "faults.yaml"
+    case = next(c for c in expand(load_plan(plan), plan) if c.name == name)
+    for trip in ("sensor stale: no fresh encoder frame for 10 cycles",
+                 "EMCY from valve_a (node 0x30): error code 0x8250"):
+        assert _trip_check(case.criteria.trip, trip).passed, (name, trip)
+    assert not _trip_check(case.criteria.trip, "EMCY from valve_a (node 0x30): error code 0x8130").passed

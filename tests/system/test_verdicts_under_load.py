@@ -18,9 +18,9 @@ pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.netns,
               pytest.mark.skipif(unavailable_reason() is not None, reason=str(unavailable_reason()))]
 
 
-@pytest.mark.skip(reason="known gap (issue #21, open): with two CPU hogs 3 of 9 runs of bench.verdicts gave other "
-                         "verdicts (an SDO answer lost at bring-up; EMCY 0x8250 before the staleness trip); "
-                         "run python -m bench.verdicts to measure")
+@pytest.mark.skip(reason="known gap: the real-time cases' verdicts follow this VM's stalls, not the hogs (an idle "
+                         "run tracked latency_while_moving at 12 mm, limit 10, with the loop held 13 ms; its hog run "
+                         "passed); run python -m bench.verdicts to measure")
 def test_the_faults_plan_gives_the_same_verdicts_with_two_cpu_hogs(tmp_path: Path) -> None:
     idle = run_plan(PLANS / "faults.yaml", tmp_path, "idle", hogs=0)
     loaded = run_plan(PLANS / "faults.yaml", tmp_path, "hogs", hogs=2)
