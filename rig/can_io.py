@@ -36,7 +36,6 @@ from drivers.bus import BusPort, accept_only, open_bus
 from drivers.catalogue import VALVE_ROLES, roles_for
 from drivers.devices import (
     EmcyMonitor,
-    EncoderMeasurement,
     EStopListener,
     HeartbeatMonitor,
     HeartbeatProducer,
@@ -315,8 +314,9 @@ class CanRig:
         if lockstep and received < expected and not self._trip_pending():
             raise RigIOError(self._silence(counter, due_valves))
         enc, press = encoder.read(), pressures.read()
-        fresh_position = self._new_enough(enc, "encoder")
-        fresh_pressure = self._new_enough(press, "pressures")
+        position_sync_s = self._take(enc, "encoder")
+        fresh_position = position_sync_s is not None
+        fresh_pressure = self._take(press, "pressures") is not None
         offset = self._wall_to_perf
         statuses = [v.read() for v in self.valves]
         valve_times = [status.timestamp_s - offset for status in statuses if status is not None]
@@ -331,7 +331,7 @@ class CanRig:
             valve_time_s=min(valve_times) if valve_times else NAN,
             fresh_position=fresh_position,
             fresh_pressure=fresh_pressure,
-            position_lag_s=self._lag_s(enc) if fresh_position and enc else 0.0,
+            position_lag_s=self._sync_s - position_sync_s if position_sync_s is not None else 0.0,
             frames_received=received,
             frames_missing=expected - received,
             frames=self._take_frames(),
@@ -358,23 +358,17 @@ class CanRig:
                 return sent_s
         return None
 
-    def _lag_s(self, measurement: EncoderMeasurement) -> float:
-        """How much earlier than this cycle's SYNC the measurement's own SYNC went out (0: this cycle's)."""
-        sent = self._sent_s(measurement.sync_counter)
-        return self._sync_s - sent if sent is not None else 0.0
-
-    def _new_enough(self, measurement, device: str) -> bool:
-        """An answer to one of the last ANSWER_LAG_SYNCS + 1 SYNCs, newer than the last one taken.
-
-        One that came after its own cycle's wait is taken by a later cycle (counted missing in its
-        own, not stale): the estimation puts it at its SYNC's time."""
+    def _take(self, measurement, device: str) -> float | None:
+        """The SYNC time of an answer to one of the last ANSWER_LAG_SYNCS + 1 SYNCs newer than the last
+        one taken (None: nothing new). One that came after its own cycle's wait is taken by a later cycle
+        (counted missing in its own, not stale): the estimation puts it at its SYNC's time."""
         if measurement is None:
-            return False
+            return None
         sent = self._sent_s(measurement.sync_counter)
         if sent is None or sent <= self._taken_sync_s.get(device, -math.inf):
-            return False
+            return None
         self._taken_sync_s[device] = sent
-        return True
+        return sent
 
     def send(self, spool_m: tuple[float, ...], now_s: float) -> None:
         for valve, u in zip(self.valves, spool_m, strict=True):

@@ -61,6 +61,10 @@ class Settings:
     child_cpus: frozenset[int] | None = None   # the jobs' CPUs when the service's own are fewer
 
 
+def _lease_live(holder: str | None, expires_at: dt.datetime | None) -> bool:
+    return bool(holder and expires_at and expires_at > utcnow())
+
+
 @dataclass(frozen=True)
 class StoredFacts:
     """The rig's state as the database holds it: a latched fault, a lease, how many jobs wait."""
@@ -150,7 +154,7 @@ class Scheduler:
     def rig_state_from(self, facts: StoredFacts) -> dict[str, Any]:
         """The rig's state: the stored facts with what this process holds (the jobs it runs, the last
         health check) and the clock (a lease ends at its time, not at a commit)."""
-        lease = bool(facts.lease_holder and facts.lease_expires_at and facts.lease_expires_at > utcnow())
+        lease = _lease_live(facts.lease_holder, facts.lease_expires_at)
         if facts.fault:
             state = "fault"
         elif self.rig_job is not None:
@@ -188,7 +192,7 @@ class Scheduler:
 
     @staticmethod
     def _live_lease(row: RigState) -> bool:
-        return bool(row.lease_holder and row.lease_expires_at and row.lease_expires_at > utcnow())
+        return _lease_live(row.lease_holder, row.lease_expires_at)
 
     def latch_fault(self, reason: str) -> None:
         with self.sessions() as session:
