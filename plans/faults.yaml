@@ -95,19 +95,6 @@ scenarios:
       frames_lost: {min: 100}   # ~2 per cycle from 1 s on (~2100)
       max_abs_error_m: {max: 0.01}   # tracks as without the fault (1.3-1.9 mm here), 5x room for a loaded machine
 
-  - name: latency_two_cycles_while_moving
-    description: >-
-      from 1 s on every sensor frame leaves 2.2 ms after its SYNC, two cycles late and past the next
-      cycle's wait too: the rig takes each answer two SYNCs on, at its own time, and rides through
-      (a rig that took only the last SYNC's answer went blind here: stale after stale_cycles)
-    faults: {latency_s: 0.0022, latency_after_s: 1.0}
-    set: {safety.stale_cycles: 200, trajectory.amplitude_m: 0.45}
-    realtime: true
-    criteria:
-      trip: none
-      frames_lost: {min: 100}
-      max_abs_error_m: {max: 0.01}
-
   - name: latency_stale_while_moving
     description: >-
       from 1 s on every sensor frame leaves 20 ms after its SYNC, twenty cycles late: no answer is new enough

@@ -77,7 +77,7 @@ def test_shipped_plans_validate_and_their_configs_load(name: str) -> None:
     for case in cases:
         case_config(case, "sim")
         case_config(case, "emulator")
-    assert len(cases) == {"paper": 10, "faults": 14, "robustness": 60}[name]
+    assert len(cases) == {"paper": 10, "faults": 13, "robustness": 60}[name]
 
 
 def test_lockstep_cases_keep_the_configs_heartbeat_times() -> None:
