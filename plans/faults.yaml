@@ -50,8 +50,8 @@ scenarios:
   # The ride-through cases allow 0.2 s of stale sensors (safety.stale_cycles 200, its ordinary bound): what
   # they test is the fault, and a stalled CPU (a VM stalls its vCPUs for 1-25 ms, the UML guest up to ~0.2 s)
   # must not decide their verdict. The trip cases keep the config's stale_cycles: a stall only trips them sooner.
-  # The ride-through cases track a 0.45 m cosine: the config's 0.5 m one ends on the soft limit itself, where
-  # a measurement one cycle late on a loaded machine overshoots by 0.2 mm and trips it (CI saw +0.5002 m).
+  # The ride-through cases track a 0.45 m cosine: the config's 0.5 m one ends on the soft limit itself, and a
+  # cycle without a reading there has only the estimate, which coasts on past a piston stopped by its end stop.
   - name: frames_dropped
     description: every sensor frame is lost from the start; the rig must never command the valve blind
     faults: {drop_rate: 1.0}

@@ -198,6 +198,7 @@ def safety_limits(config: cfg.RigConfig) -> SafetyLimits:
         stale_cycles=s.stale_cycles,
         pressure_range_pa=s.pressure_range_pa,
         max_spool_m=config.plant.valve.max_spool_m,
+        cylinder_ends_m=(-0.5 * config.plant.stroke_m, 0.5 * config.plant.stroke_m),
     )
 
 
@@ -358,7 +359,7 @@ def rig_loop(
     duration_s); soft_limits_m: the stroke search's wider limits instead of safety.soft_limits_m."""
     limits = safety_limits(config)
     if soft_limits_m is not None:
-        limits = replace(limits, soft_limits_m=soft_limits_m)
+        limits = replace(limits, soft_limits_m=soft_limits_m, cylinder_ends_m=(-math.inf, math.inf))   # zero unknown
     law: Controller = controller(config) if motion is None else motion
     reference: Trajectory = trajectory(config) if motion is None else motion
     if motion is not None and duration_s is None:

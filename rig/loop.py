@@ -299,7 +299,8 @@ class RigLoop:
             self.stop.reason
             or io.fault(deadline)
             or self.safety.check(state, reference, sample.fresh_position, sample.fresh_pressure,
-                                 self.estimation.needs_pressures)
+                                 self.estimation.needs_pressures,
+                                 sample.position_m if sample.fresh_position else math.nan)
         )                                                                         # 5
         sending = perf()
         if trip is None:

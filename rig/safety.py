@@ -23,6 +23,8 @@ class SafetyLimits:
     max_spool_m: float
     # A piston resting on a limit that is also the cylinder's end must not trip on one count of noise.
     limit_tolerance_m: float = 2.0e-4
+    # Where the piston's end stops are (+-plant.stroke_m/2); unknown before the encoder's zero is.
+    cylinder_ends_m: tuple[float, float] = (-math.inf, math.inf)
 
 
 class SafetySupervisor:
@@ -58,11 +60,12 @@ class SafetySupervisor:
 
     def check(
         self, state: State, reference: Reference, fresh_position: bool, fresh_pressure: bool,
-        pressures_measured: bool,
+        pressures_measured: bool, measured_position_m: float = math.nan,
     ) -> str | None:
+        """measured_position_m: this cycle's encoder reading (nan: none, or no encoder)."""
         return (
             self._check_staleness(fresh_position, fresh_pressure, pressures_measured)
-            or self._check_position(state)
+            or self._check_position(state, measured_position_m)
             or self._check_following(state, reference)
             or (self._check_pressure(state) if pressures_measured else None)
         )
@@ -81,10 +84,10 @@ class SafetySupervisor:
             return f"sensor stale: no fresh pressure frame for {self._stale_pressure} cycles"
         return None
 
-    def _check_position(self, state: State) -> str | None:
+    def _check_position(self, state: State, measured_position_m: float) -> str | None:
         lo, hi = self.limits.soft_limits_m
         tol = self.limits.limit_tolerance_m
-        x, v = state.x1, state.x2
+        x, v = self._position(state.x1, measured_position_m), state.x2
         if math.isnan(x):
             return None
         stop_at = x + v * abs(v) / (2.0 * self.limits.braking_mps2) if not math.isnan(v) else x
@@ -109,6 +112,18 @@ class SafetySupervisor:
                 f"outside [{lo:g}, {hi:g}]"
             )
         return None
+
+    def _position(self, estimate_m: float, measured_m: float) -> float:
+        """Where the piston is: the encoder's reading when this cycle has one, else the estimate held
+        inside the cylinder. The estimate coasts on for a few ms past a piston stopped dead by its end
+        stop (the observer's lag, the carry-forward of a late reading), which passed a soft limit set
+        on the cylinder's end; a real reading beyond it is never held in."""
+        if not math.isnan(measured_m):
+            return measured_m
+        if math.isnan(estimate_m):
+            return math.nan
+        lo, hi = self.limits.cylinder_ends_m
+        return min(hi, max(lo, estimate_m))
 
     def _check_following(self, state: State, reference: Reference) -> str | None:
         error = state.x1 - reference.theta1

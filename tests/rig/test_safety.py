@@ -86,3 +86,60 @@ def test_leaving_the_soft_limits_mid_run_trips_as_before() -> None:
     supervisor = SafetySupervisor(LIMITS)
     assert supervisor.check(State(0.0, 0.0, 4e5, 4e5), REF, True, True, True) is None
     assert supervisor.check(State(0.401 + LIMITS.limit_tolerance_m, 0.0, 4e5, 4e5), REF, True, True, True) is not None
+
+
+
+def _arrive_on_the_end_stop(speed_mps: float, lag_periods: int, reading_every: int | None,
+                            ends_known: bool = True) -> str | None:
+    """A piston at speed_mps stopped dead by the -0.5 m end stop, which is also the soft limit (the
+    paper's rig), its encoder readings lag_periods SYNCs late and in one cycle of reading_every (None:
+    the check is not given them): the rig's estimation, then the check."""
+    from controllers.estimator import EstimatorParams, build_estimator
+    from rig.estimation import SensorEstimation
+    from rig.rig_io import Sample
+
+    period = 1e-3
+    ends = (-0.5, 0.5) if ends_known else (-math.inf, math.inf)
+    limits = SafetyLimits(soft_limits_m=(-0.5, 0.5), braking_mps2=50.0, following_error_m=0.05, stale_cycles=5,
+                          pressure_range_pa=(0.5e5, 7e5), max_spool_m=1e-3, cylinder_ends_m=ends)
+    supervisor = SafetySupervisor(limits)
+    estimation = SensorEstimation(build_estimator(EstimatorParams(sample_period_s=period)))
+    for n in range(400):
+        sampled_at = (n - lag_periods) * period
+        position = round(max(-0.5, -0.5 + speed_mps * (0.2 - sampled_at)) * 1e6) / 1e6   # on the stop at 0.2 s; 1 um
+        fresh = reading_every is None or n % reading_every == 0
+        sample = Sample(position_m=position, fresh_position=fresh, position_lag_s=lag_periods * period,
+                        fresh_pressure=True, pressure_a_pa=4e5, pressure_b_pa=4e5)
+        state = estimation.estimate(n * period, sample)
+        reading = position if reading_every is not None and fresh else math.nan
+        reason = supervisor.check(state, Reference(position, 0.0, 0.0, 0.0), fresh, True, True, reading)
+        if reason is not None:
+            return reason
+    return None
+
+
+def test_a_piston_stopped_by_its_end_stop_is_where_the_encoder_says_not_where_the_estimate_coasts() -> None:
+    # The estimate carries a piston stopped dead on past the stop for a few ms (0.1 m/s, readings
+    # 3 SYNCs late: 0.4 mm); by the estimate alone the soft limit on the cylinder's end trips.
+    coasting = _arrive_on_the_end_stop(0.1, 3, None, ends_known=False)
+    assert coasting is not None and coasting.startswith("soft limit: position -0.500")
+    for lag in (0, 1, 3):
+        for every in (1, 2, 3):      # a cycle without a reading has the estimate, held inside the cylinder
+            assert _arrive_on_the_end_stop(0.1, lag, every) is None, (lag, every)
+
+
+def test_arriving_on_the_end_stop_faster_than_the_braking_allows_still_trips() -> None:
+    # 0.3 m/s needs 0.9 mm at 50 m/s^2: more than the 0.2 mm tolerance, as before.
+    reason = _arrive_on_the_end_stop(0.3, 0, 1)
+    assert reason is not None and reason.startswith("soft limit")
+
+
+def test_a_reading_beyond_the_cylinder_s_end_is_not_held_in() -> None:
+    # plant.stroke_m shorter than the cylinder (or a wrong zero): the encoder is believed.
+    limits = SafetyLimits(soft_limits_m=(-0.5, 0.5), braking_mps2=50.0, following_error_m=0.05, stale_cycles=5,
+                          pressure_range_pa=(0.5e5, 7e5), max_spool_m=1e-3, cylinder_ends_m=(-0.5, 0.5))
+    supervisor, ref = SafetySupervisor(limits), Reference(-0.49, 0, 0, 0)
+    assert supervisor.check(State(-0.49, 0.0, 4e5, 4e5), ref, True, True, True, -0.49) is None
+    assert supervisor.check(State(-0.5003, -0.01, 4e5, 4e5), ref, False, True, True) is None   # no reading: held in
+    reason = supervisor.check(State(-0.49, 0.0, 4e5, 4e5), ref, True, True, True, -0.502)
+    assert reason is not None and reason.startswith("soft limit")
