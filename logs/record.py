@@ -70,6 +70,7 @@ class CycleRecord:
     overrun: bool = False
     state: int = int(LoopState.RUN)
     control_s: float = NAN          # part of compute_s in state estimation + controller.update (observer included)
+    position_lag_s: float = NAN     # how many seconds before this cycle's SYNC the position taken was sampled
 
 
 @dataclass(frozen=True, slots=True)

@@ -373,4 +373,5 @@ def _record(
         age_pressure_s=now - sample.pressure_time_s,
         age_valve_s=now - sample.valve_time_s,
         frames_received=sample.frames_received, frames_missing=sample.frames_missing,
+        position_lag_s=sample.position_lag_s if sample.fresh_position else math.nan,
     )
