@@ -130,6 +130,32 @@ def timing_stall(log: Path, max_age_s: float, period_s: float = 1e-3, count_skip
     return None
 
 
+def skipped_share(log: Path, period_s: float = 1e-3) -> float:
+    """The share of a run's slots (approach and tracking) its loop woke too late for and skipped."""
+    t = _commanded_times(log)
+    if t.size < 2:
+        return 0.0
+    slots = round((t[-1] - t[0]) / period_s) + 1
+    return (slots - t.size) / slots
+
+
+def longest_stall_at(log: Path, period_s: float = 1e-3) -> float | None:
+    """When (t_s) the run's longest run of skipped slots began; None: none skipped."""
+    t = _commanded_times(log)
+    skipped = np.round(np.diff(t) / period_s) - 1 if t.size > 1 else np.zeros(0)
+    if not skipped.size or skipped.max() <= 0:
+        return None
+    return float(t[int(np.argmax(skipped))])
+
+
+def _commanded_times(log: Path) -> np.ndarray:
+    from logs.reader import read_run
+    from logs.record import LoopState
+
+    run = read_run(log)
+    return run.cycles["t_s"][np.isin(run.cycles["state"], (int(LoopState.APPROACH), int(LoopState.RUN)))]
+
+
 def emulator_fell_behind(emulator_output: str) -> str | None:
     """The emulator's own word that it was held up: SYNCs it found too old to answer (its summary line).
 

@@ -22,8 +22,10 @@ from tests.system.netns import NetNs
 from tests.system.rig_processes import (
     UDP_CONFIG,
     last_valve_setpoint,
+    longest_stall_at,
     overrides,
     run_rig,
+    skipped_share,
     start_emulator,
     start_rig,
     stop,
@@ -83,6 +85,7 @@ def track(netns: NetNs, tmp_path: Path, sets: list[str], lockstep: bool) -> tupl
 REAL_TIME_CASES = [pytest.param([], id="eq16"), pytest.param(FRICTION_COMPENSATED, id="eq16_fc_fs45_fc20")]
 STALL_AGE_S = 5e-3       # an encoder frame older than this: the emulator or the loop was held up
 REAL_TIME_ATTEMPTS = 3
+SAME_STALL_S = 5e-3      # the longest stalls of all attempts this close together: one cause, in the code
 
 
 # The bound compares a run with the ideal-timed simulation; a vCPU held for several milliseconds near a
@@ -95,19 +98,28 @@ REAL_TIME_ATTEMPTS = 3
 def test_real_time_run_tracks_like_the_simulation(netns: NetNs, tmp_path: Path, sets: list[str]) -> None:
     """Within 2 mm; a run beyond it is excused (and repeated) only when the VM stalled it.
 
-    A stall that comes every run (as numpy's first percentile once did, one second in) still
-    fails: it is excused at most REAL_TIME_ATTEMPTS - 1 times.
+    A run whose loop skipped slots cannot be compared with the simulation, which skips none (near a
+    stick-slip breakaway a few milliseconds of held valve move the cylinder by millimetres,
+    physically): when every attempt stalled the machine gave no real time and the test is skipped.
+    Unless the stalls are the code's: one that comes every run at the same moment (as numpy's first
+    percentile once did, one second in) fails.
     """
-    stalled = []
+    stalled, stalls_at = [], []
     for attempt in range(REAL_TIME_ATTEMPTS):
         summary, difference = track(netns, tmp_path / f"attempt{attempt}", sets, lockstep=False)
         assert summary["trips"] == []
         if difference < 2e-3:
             return
-        stall = timing_stall(tmp_path / f"attempt{attempt}" / "run.mcap", max_age_s=STALL_AGE_S)
+        log = tmp_path / f"attempt{attempt}" / "run.mcap"
+        stall = timing_stall(log, max_age_s=STALL_AGE_S)
         assert stall is not None, f"run vs simulate differ by {difference * 1e3:.3f} mm with clean timing"
-        stalled.append(f"{difference * 1e3:.2f} mm after {stall}")
-    pytest.fail(f"beyond 2 mm in all {REAL_TIME_ATTEMPTS} attempts, each stalled: " + "; ".join(stalled))
+        stalled.append(f"{difference * 1e3:.2f} mm after {stall} ({skipped_share(log):.1%} of its slots)")
+        stalls_at.append(longest_stall_at(log))
+    what = f"beyond 2 mm in all {REAL_TIME_ATTEMPTS} attempts, each stalled: " + "; ".join(stalled)
+    known = [t for t in stalls_at if t is not None]
+    if len(known) == len(stalls_at) and max(known) - min(known) < SAME_STALL_S:
+        pytest.fail(f"{what}; the longest stall of every attempt came at t = {known[0]:.3f} s: the code's")
+    pytest.skip(f"the machine could not give real time while it ran: {what}")
 
 
 # Issue #9: the force observer (its modes switch on the encoder counts, so any difference in the

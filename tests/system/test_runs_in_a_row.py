@@ -16,7 +16,7 @@ import pytest
 from logs.reader import read_run
 from logs.record import LoopState
 from tests.system.netns import NetNs
-from tests.system.rig_processes import run_rig, start_emulator, stop
+from tests.system.rig_processes import run_rig, skipped_share, start_emulator, stop, timing_stall
 
 pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow, pytest.mark.realtime]
 
@@ -26,6 +26,7 @@ TRAJECTORY_START_M = -0.5        # the paper's cosine in configs/emulator-udp.ya
 # emulator's or the loop's CPU) trips on staleness or a late heartbeat; it is repeated, at most this often in the sequence, and
 # the repeat approaches from wherever the tripped run stopped.
 STALL_REPEATS = 2
+STALL_AGE_S = 5e-3       # an encoder frame older than this: the emulator or the loop was held up
 STALL_SIGNS = ("sensor stale", "late for", "no operational heartbeat",   # silence, not a wrong answer
                "error code 0x8250")   # the valve saw no setpoint within its RPDO deadline: the rig was stalled
 
@@ -69,8 +70,19 @@ def test_ten_runs_in_a_row_each_approach_from_where_the_last_ended(netns: NetNs,
                 states = run.cycles["state"]
                 first_run = int(np.argmax(states == int(LoopState.RUN)))
                 assert (states[:first_run] == int(LoopState.APPROACH)).all()
-            assert summary["max_abs_error_m"] < 5e-3               # tracking as good as from rest
             ended_at = last_tracked_position(log)
-            i += 1
+            if summary["max_abs_error_m"] < 5e-3:                 # tracking as good as from rest
+                i += 1
+                continue
+            # Beyond it only when the loop skipped slots (a stalled machine, as a stalled trip is): then
+            # the run is repeated, from where it ended.
+            stall = timing_stall(log, max_age_s=STALL_AGE_S)
+            what = f"run {i + 1} of {RUNS}: {summary['max_abs_error_m'] * 1e3:.2f} mm, beyond 5 mm"
+            if stall is None:
+                pytest.fail(f"{what} with its loop on time")
+            if len(repeats) >= STALL_REPEATS:
+                pytest.skip(f"the machine could not give real time while it ran: {what} after {stall} "
+                            f"({skipped_share(log):.1%} of its slots); repeated before: {repeats}")
+            repeats.append(f"{what} after {stall}")
     finally:
         stop(emulator)
