@@ -130,6 +130,12 @@ def timing_stall(log: Path, max_age_s: float, period_s: float = 1e-3, count_skip
     return None
 
 
+# A run silenced by a stalled CPU (the shared VM, or another process at SCHED_FIFO on the emulator's or the
+# loop's CPU) trips with one of these: silence, not a wrong answer.
+STALL_SIGNS = ("sensor stale", "late for", "no operational heartbeat",
+               "error code 0x8250")   # the valve saw no setpoint within its RPDO deadline: the rig was stalled
+
+
 def skipped_share(log: Path, period_s: float = 1e-3) -> float:
     """The share of a run's slots (approach and tracking) its loop woke too late for and skipped."""
     t = _commanded_times(log)

@@ -16,7 +16,7 @@ import pytest
 from logs.reader import read_run
 from logs.record import LoopState
 from tests.system.netns import NetNs
-from tests.system.rig_processes import run_rig, skipped_share, start_emulator, stop, timing_stall
+from tests.system.rig_processes import STALL_SIGNS, run_rig, skipped_share, start_emulator, stop, timing_stall
 
 pytestmark = [pytest.mark.system, pytest.mark.netns, pytest.mark.slow, pytest.mark.realtime]
 
@@ -27,8 +27,6 @@ TRAJECTORY_START_M = -0.5        # the paper's cosine in configs/emulator-udp.ya
 # the repeat approaches from wherever the tripped run stopped.
 STALL_REPEATS = 2
 STALL_AGE_S = 5e-3       # an encoder frame older than this: the emulator or the loop was held up
-STALL_SIGNS = ("sensor stale", "late for", "no operational heartbeat",   # silence, not a wrong answer
-               "error code 0x8250")   # the valve saw no setpoint within its RPDO deadline: the rig was stalled
 
 
 def last_tracked_position(log: Path) -> float:
