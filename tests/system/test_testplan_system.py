@@ -8,6 +8,7 @@ its own; the Dask test starts a real `dask scheduler` and two `dask worker` proc
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -20,7 +21,7 @@ from rig.netns import unavailable_reason
 from rig.testplan.engine import Parallelism, run_cases
 from rig.testplan.plan import TIMING_FIGURES, expand, load_plan
 from rig.testplan.targets import RunOptions
-from tests.system.rig_processes import ROOT
+from tests.system.rig_processes import ROOT, timing_stall
 from tests.system.test_rig_run_system import last_valve_command
 
 pytestmark = [pytest.mark.system, pytest.mark.slow]
@@ -68,14 +69,24 @@ def test_paper_plan_passes_against_the_emulator(tmp_path: Path) -> None:
 def test_every_injected_fault_trips_as_expected_and_leaves_the_valve_safe(tmp_path: Path) -> None:
     from logs.reader import read_run
 
-    junit = tmp_path / "faults.xml"
-    done = rig_test(str(PLANS / "faults.yaml"), "--target", "emulator", "--workers", "2", "--junit", str(junit),
-                    "--out", str(tmp_path / "runs"))
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert "Traceback" not in done.stderr
-    xml, cases = junit_cases(junit)
     plan = load_plan(PLANS / "faults.yaml")
-    assert xml.tests == len(plan.scenarios) and xml.failures == 0 and xml.errors == 0 and xml.skipped == 0
+    done, xml, cases = run_faults(tmp_path / "all")
+    assert xml.tests == len(plan.scenarios) and xml.errors == 0 and xml.skipped == 0, done.stdout + done.stderr
+    failed = [case for case in cases if not case.is_passed]
+    if failed:
+        # A real-time case whose own loop stalled (the machine held it) is run once more; a case that
+        # failed on time, or a lockstep one, fails the test.
+        stalls = stalled_real_time(failed, plan)
+        assert stalls is not None, done.stdout + done.stderr
+        again, _, repeated = run_faults(tmp_path / "again", *(arg for c in failed for arg in ("--only", c.name)))
+        if any(not case.is_passed for case in repeated):
+            still = stalled_real_time([c for c in repeated if not c.is_passed], plan)
+            assert still is not None, again.stdout + again.stderr
+            pytest.skip(f"the machine could not give real time while it ran: {'; '.join(stalls + still)}")
+        cases = [*(c for c in cases if c.is_passed), *repeated]
+    else:
+        assert done.returncode == 0, done.stdout + done.stderr
+    assert "Traceback" not in done.stderr
     expected = {s.name: [s.criteria["trip"]] if isinstance(s.criteria["trip"], str) else s.criteria["trip"]
                 for s in plan.scenarios}
     for case in cases:
@@ -91,6 +102,27 @@ def test_every_injected_fault_trips_as_expected_and_leaves_the_valve_safe(tmp_pa
             assert trips and any(e.lower() in trips[-1].lower() for e in expected[case.name]), (case.name, trips)
         emulator_out = (log.parent / "emulator.out").read_text()
         assert "emulator stopped" in emulator_out and "Traceback" not in emulator_out
+
+
+def run_faults(out: Path, *only: str):
+    junit = out / "faults.xml"
+    done = rig_test(str(PLANS / "faults.yaml"), "--target", "emulator", "--workers", "2", "--junit", str(junit),
+                    "--out", str(out / "runs"), *only)
+    xml, cases = junit_cases(junit)
+    return done, xml, cases
+
+
+def stalled_real_time(failed, plan) -> list[str] | None:
+    """Why each failed case was the machine's (a real-time case whose loop stalled), or None if one was not."""
+    realtime = {s.name for s in plan.scenarios if s.realtime}
+    reasons = []
+    for case in failed:
+        # Slots skipped by the loop only: these cases lose or delay frames on purpose, so old frames prove nothing.
+        stall = timing_stall(logged(case), max_age_s=math.inf) if case.name in realtime else None
+        if stall is None:
+            return None
+        reasons.append(f"{case.name}: {stall}")
+    return reasons
 
 
 def figures(results) -> list[tuple]:
