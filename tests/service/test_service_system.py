@@ -187,7 +187,7 @@ def stalled_into_staleness(job: dict, tmp_path: Path) -> bool:
     if job["state"] != "failed" or not (job["reason"] or "").startswith("sensor stale"):
         return False
     log = tmp_path / "data" / "jobs" / str(job["id"]) / "run.mcap"
-    return timing_stall(log, max_age_s=5e-3) is not None
+    return timing_stall(log) is not None
 
 
 @pytest.mark.parametrize("round_", range(5))

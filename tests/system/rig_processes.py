@@ -109,20 +109,20 @@ class HostProcesses:
         return subprocess.run(list(argv), timeout=timeout, **kwargs)
 
 
-def timing_stall(log: Path, max_age_s: float, period_s: float = 1e-3, count_skips: bool = True) -> str | None:
+STALL_AGE_S = 5e-3       # an encoder frame older than this when a cycle used it: the emulator or the loop was held up
+
+
+def timing_stall(log: Path, max_age_s: float = STALL_AGE_S, period_s: float = 1e-3,
+                 count_skips: bool = True) -> str | None:
     """Why a run's timing was not the loop's own (a stalled CPU), or None when it ran on time.
 
     Stalled: a slot skipped after a late wake-up (when count_skips), or an encoder frame
     older than max_age_s when a cycle used it (the emulator or the loop was held up). Every cycle
     that commanded the valve counts, the approach move's too: a run can trip before tracking starts.
     """
-    from logs.reader import read_run
-    from logs.record import LoopState
-
-    run = read_run(log)
-    tracking = np.isin(run.cycles["state"], (int(LoopState.APPROACH), int(LoopState.RUN)))
-    t, age = run.cycles["t_s"][tracking], run.cycles["age_encoder_s"][tracking]
-    skipped = int(np.sum(np.round(np.diff(t) / period_s) - 1)) if t.size > 1 else 0
+    cycles = _commanded_cycles(log)
+    t, age = cycles["t_s"], cycles["age_encoder_s"]
+    skipped = int(np.sum(_skipped_after(t, period_s)))
     if count_skips and skipped:
         return f"{skipped} slot(s) skipped after late wake-ups"
     if age.size and np.nanmax(age) > max_age_s:
@@ -138,28 +138,32 @@ STALL_SIGNS = ("sensor stale", "late for", "no operational heartbeat",
 
 def skipped_share(log: Path, period_s: float = 1e-3) -> float:
     """The share of a run's slots (approach and tracking) its loop woke too late for and skipped."""
-    t = _commanded_times(log)
-    if t.size < 2:
-        return 0.0
-    slots = round((t[-1] - t[0]) / period_s) + 1
-    return (slots - t.size) / slots
+    skipped = _skipped_after(_commanded_cycles(log)["t_s"], period_s)
+    return float(skipped.sum() / (skipped.size + 1 + skipped.sum())) if skipped.size else 0.0
 
 
 def longest_stall_at(log: Path, period_s: float = 1e-3) -> float | None:
     """When (t_s) the run's longest run of skipped slots began; None: none skipped."""
-    t = _commanded_times(log)
-    skipped = np.round(np.diff(t) / period_s) - 1 if t.size > 1 else np.zeros(0)
+    t = _commanded_cycles(log)["t_s"]
+    skipped = _skipped_after(t, period_s)
     if not skipped.size or skipped.max() <= 0:
         return None
     return float(t[int(np.argmax(skipped))])
 
 
-def _commanded_times(log: Path) -> np.ndarray:
+def _commanded_cycles(log: Path) -> dict[str, np.ndarray]:
+    """The log's cycles that commanded the valve (approach and tracking)."""
     from logs.reader import read_run
     from logs.record import LoopState
 
-    run = read_run(log)
-    return run.cycles["t_s"][np.isin(run.cycles["state"], (int(LoopState.APPROACH), int(LoopState.RUN)))]
+    cycles = read_run(log).cycles
+    commanded = np.isin(cycles["state"], (int(LoopState.APPROACH), int(LoopState.RUN)))
+    return {name: values[commanded] for name, values in cycles.items()}
+
+
+def _skipped_after(t: np.ndarray, period_s: float) -> np.ndarray:
+    """How many slots were skipped after each cycle."""
+    return np.round(np.diff(t) / period_s) - 1 if t.size > 1 else np.zeros(0)
 
 
 def emulator_fell_behind(emulator_output: str) -> str | None:

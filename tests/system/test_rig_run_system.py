@@ -83,7 +83,6 @@ def track(netns: NetNs, tmp_path: Path, sets: list[str], lockstep: bool) -> tupl
 
 
 REAL_TIME_CASES = [pytest.param([], id="eq16"), pytest.param(FRICTION_COMPENSATED, id="eq16_fc_fs45_fc20")]
-STALL_AGE_S = 5e-3       # an encoder frame older than this: the emulator or the loop was held up
 REAL_TIME_ATTEMPTS = 3
 SAME_STALL_S = 5e-3      # the longest stalls of all attempts this close together: one cause, in the code
 
@@ -111,7 +110,7 @@ def test_real_time_run_tracks_like_the_simulation(netns: NetNs, tmp_path: Path, 
         if difference < 2e-3:
             return
         log = tmp_path / f"attempt{attempt}" / "run.mcap"
-        stall = timing_stall(log, max_age_s=STALL_AGE_S)
+        stall = timing_stall(log)
         assert stall is not None, f"run vs simulate differ by {difference * 1e3:.3f} mm with clean timing"
         stalled.append(f"{difference * 1e3:.2f} mm after {stall} ({skipped_share(log):.1%} of its slots)")
         stalls_at.append(longest_stall_at(log))

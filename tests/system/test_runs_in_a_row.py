@@ -26,7 +26,6 @@ TRAJECTORY_START_M = -0.5        # the paper's cosine in configs/emulator-udp.ya
 # emulator's or the loop's CPU) trips on staleness or a late heartbeat; it is repeated, at most this often in the sequence, and
 # the repeat approaches from wherever the tripped run stopped.
 STALL_REPEATS = 2
-STALL_AGE_S = 5e-3       # an encoder frame older than this: the emulator or the loop was held up
 
 
 def last_tracked_position(log: Path) -> float:
@@ -74,7 +73,7 @@ def test_ten_runs_in_a_row_each_approach_from_where_the_last_ended(netns: NetNs,
                 continue
             # Beyond it only when the loop skipped slots (a stalled machine, as a stalled trip is): then
             # the run is repeated, from where it ended.
-            stall = timing_stall(log, max_age_s=STALL_AGE_S)
+            stall = timing_stall(log)
             what = f"run {i + 1} of {RUNS}: {summary['max_abs_error_m'] * 1e3:.2f} mm, beyond 5 mm"
             if stall is None:
                 pytest.fail(f"{what} with its loop on time")
