@@ -7,20 +7,26 @@ const COLORS = { reference: "#777777", position: "#1f77b4", error: "#d62728", a:
   command: "#ff7f0e" };
 
 // A flat series (a valve held at 0 while the sensors are read) gets a range of 10 % around its value, or
-// 1e-3 (SI: a millimetre) around 0: uPlot's own range for it ran to 100000.
-function yRange(_u, min, max) {
-  if (min === null || max === null) return [-1e-3, 1e-3];
-  if (max - min < 1e-12) {
-    const span = Math.abs(min) > 0 ? Math.abs(min) * 0.1 : 1e-3;
-    return [min - span, max + span];
-  }
-  return uPlot.rangeNum(min, max, 0.1, true);
+// `zeroSpan` around 0: uPlot's own range for it ran to 100000. No data yet: `empty` (in the axis's SI
+// unit, so an empty pressure chart reads 0-10 bar, not 0.0 / -0.0).
+function yRange({ empty = [-1e-3, 1e-3], zeroSpan = 1e-3 } = {}) {
+  return (_u, min, max) => {
+    if (min === null || max === null) return empty;
+    if (max - min < 1e-12) {
+      const span = Math.abs(min) > 0 ? Math.abs(min) * 0.1 : zeroSpan;
+      return [min - span, max + span];
+    }
+    return uPlot.rangeNum(min, max, 0.1, true);
+  };
 }
 
-function opts(title, series, width, axes) {
+const MM_RANGE = yRange();
+const BAR_RANGE = yRange({ empty: [0, 10e5], zeroSpan: 0.1e5 });
+
+function opts(title, series, width, axes, range = MM_RANGE) {
   return {
     title, width, height: 190, legend: { live: false },
-    scales: { x: { time: false }, y: { range: yRange }, e: { range: yRange } },
+    scales: { x: { time: false }, y: { range }, e: { range } },
     series: [{ label: "t [s]" }, ...series],
     axes: axes || [{ label: "t [s]" }, {}],
     cursor: { drag: { x: false, y: false } },
@@ -93,7 +99,7 @@ export class LiveCharts {
     [[], [], [], []], this.box("chart-tracking"));
     this.pressures = new uPlot(opts("Chamber pressures [bar]", [
       { label: "A", stroke: COLORS.a }, { label: "B", stroke: COLORS.b },
-    ], width, [{ label: "t [s]" }, { label: "[bar]", values: (u, vs) => vs.map((v) => (v / 1e5).toFixed(1)) }]),
+    ], width, [{ label: "t [s]" }, { label: "[bar]", values: (u, vs) => vs.map((v) => (v / 1e5).toFixed(1)) }], BAR_RANGE),
     [[], [], []], this.box("chart-pressures"));
     this.command = new uPlot(opts("Valve command [mm]", [{ label: "spool", stroke: COLORS.command }], width,
       [{ label: "t [s]" }, mmAxis]), [[], []], this.box("chart-command"));
