@@ -92,18 +92,20 @@ def create_app(settings: Settings, db_url: str, version: str = "") -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI):
+        reads.tokens.start()
         scheduler.start()
         try:
             yield
         finally:
             await run_in_threadpool(scheduler.stop)
+            reads.tokens.stop()
 
     app = FastAPI(title="rig serve", version=version, lifespan=lifespan,
                   description="The one owner of a servo-pneumatic HIL rig: jobs, history, live data, leases.")
     app.state.scheduler, app.state.sessions, app.state.hub = scheduler, sessions, hub
     app.add_middleware(_BodyLimit)
     app.add_middleware(_Audit, sessions=sessions)   # outside the body limit: a 413 is audited too
-    app.add_middleware(_StopFirst, loop_sessions=loop_sessions, scheduler=scheduler)   # outermost: before all
+    app.add_middleware(_StopFirst, loop_sessions=loop_sessions, reads=reads, scheduler=scheduler)   # outermost
     _error_handlers(app)
     _routes(app, settings, sessions, loop_sessions, reads, scheduler, hub, version)
     add_page_routes(app, settings, sessions, _caller_dependency(loop_sessions, reads))   # before the mount that would shadow them
@@ -142,7 +144,7 @@ def _authenticate(sessions: sessionmaker, reads: PolledReads, request: Request) 
         with sessions() as session:
             return auth.token_for(session, presented)
 
-    row = reads.tokens.get_or_read(auth.hash_token(presented), check)
+    row = reads.tokens.holder(auth.hash_token(presented), check)
     if row is None:
         raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
     request.state.caller = Caller(row.name, row.role)
@@ -150,9 +152,9 @@ def _authenticate(sessions: sessionmaker, reads: PolledReads, request: Request) 
 
 
 def _caller_dependency(loop_sessions: sessionmaker, reads: PolledReads):
-    """The token checked on the event loop: one indexed two-column read of the loop's own connection (no
-    other thread uses it), instead of a hop through the thread pool before the handler's own; a token
-    seen within TOKEN_RECHECK_S and no commit since is not read again (rig.service.reads)."""
+    """The token checked on the event loop, against the table of live tokens in memory
+    (rig.service.reads.LiveTokens); one not in it is read on the loop's own connection (no other thread
+    uses it), not through a hop to the thread pool before the handler's own."""
     async def caller(request: Request) -> Caller:
         return _authenticate(loop_sessions, reads, request)
 
@@ -217,8 +219,8 @@ class _StopFirst:
     from the first look to a handler took p50 4-8 ms, p99 up to 17 ms on a loaded 2-CPU machine.
     Anything unexpected (no token, a bad one, a database error) leaves the request to the route."""
 
-    def __init__(self, app, loop_sessions: sessionmaker, scheduler: Scheduler) -> None:
-        self.app, self.sessions, self.scheduler = app, loop_sessions, scheduler
+    def __init__(self, app, loop_sessions: sessionmaker, reads: PolledReads, scheduler: Scheduler) -> None:
+        self.app, self.sessions, self.reads, self.scheduler = app, loop_sessions, reads, scheduler
 
     async def __call__(self, scope, receive, send) -> None:
         if scope["type"] == "http" and scope["method"] == "POST":
@@ -235,16 +237,20 @@ class _StopFirst:
         presented = _bearer(Headers(scope=scope).get("authorization", ""))
         if presented is None:
             return
-        with self.sessions() as session:
-            holder = auth.token_for(session, presented)
-            if holder is None:
-                return
-            if job_id is None:
-                self.scheduler.estop_all(_estop_reason(holder.name))
-                return
-            child = self.scheduler.child_of(job_id)
-            if child is not None and _may_cancel(holder, session.scalar(select(Job.owner).where(Job.id == job_id))):
-                self.scheduler.stop_job(child, _cancel_reason(holder.name))
+
+        def check() -> auth.Holder | None:
+            with self.sessions() as session:
+                return auth.token_for(session, presented)
+
+        holder = self.reads.tokens.holder(auth.hash_token(presented), check)
+        if holder is None:
+            return
+        if job_id is None:
+            self.scheduler.estop_all(_estop_reason(holder.name))
+            return
+        child = self.scheduler.child_of(job_id)
+        if child is not None and _may_cancel(holder, child.owner):
+            self.scheduler.stop_job(child, _cancel_reason(holder.name))
 
 
 _STOP_PATHS = re.compile(r"/api/(?P<rig>rig/estop)|/api/jobs/(?P<job>[0-9]{1,18})/cancel")
@@ -626,6 +632,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
                 token = auth.add_token(session, body.name, body.role)
             except auth.TokenError as exc:
                 raise HTTPException(409, str(exc)) from None
+        reads.tokens.reread()
         request.state.audit_detail = f"token {body.name} ({body.role}) added"
         return {"name": body.name, "role": body.role, "token": token}
 
@@ -637,6 +644,7 @@ def _routes(app: FastAPI, settings: Settings, sessions: sessionmaker, loop_sessi
                 auth.revoke_token(session, name)
             except auth.TokenError as exc:
                 raise HTTPException(404, str(exc)) from None
+        reads.tokens.reread()     # refused from the next request on
         request.state.audit_detail = f"token {name} revoked"
         return {"revoked": name}
 

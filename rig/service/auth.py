@@ -82,3 +82,10 @@ def token_for(session: Session, presented: str) -> Holder | None:
     if row is None or row.revoked_at is not None:
         return None
     return Holder(row.name, row.role)
+
+
+def live_tokens(session: Session) -> dict[str, Holder]:
+    """Every token not revoked, by its hash: the table the service checks requests against
+    (rig.service.reads.LiveTokens)."""
+    rows = session.execute(select(Token.token_hash, Token.name, Token.role).where(Token.revoked_at.is_(None)))
+    return {row.token_hash: Holder(row.name, row.role) for row in rows}

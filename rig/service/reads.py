@@ -6,13 +6,15 @@ part was ~20 %). This service is the only writer of its jobs and its rig's state
 sessions' commits says when an answer may have changed: an answer read at count n is current while
 the count is still n. A commit during the read moves the count, so that answer is never reused.
 
-Tokens are the exception: `rig serve token revoke` writes from another process. A token's check is
-reused for TOKEN_RECHECK_S at most (a revoked token works that much longer), and after any commit here
-(a revocation through the API takes at once).
+Tokens are the exception: `rig serve token add|revoke` write from another process. The live tokens are
+held as a table (LiveTokens), read again every TOKEN_REREAD_S and at once after the API changed one; a
+table older than TOKEN_RECHECK_S is not trusted (a revoked token works that much longer at most).
 """
 
 from __future__ import annotations
 
+import logging
+import math
 import threading
 import time
 from collections import OrderedDict
@@ -23,8 +25,12 @@ from sqlalchemy import event
 from sqlalchemy.orm import sessionmaker
 from starlette.concurrency import run_in_threadpool
 
+from rig.service import auth
+
 T = TypeVar("T")
-TOKEN_RECHECK_S = 2.0
+TOKEN_RECHECK_S = 2.0    # the longest a token revoked by another process is still taken
+TOKEN_REREAD_S = 0.5     # how often the table of live tokens is read again
+log = logging.getLogger(__name__)
 
 
 class CommitCount:
@@ -101,11 +107,62 @@ class CommitCache(Generic[T]):
         return self.max_age_s is not None and self.clock() - at > self.max_age_s
 
 
-class PolledReads:
-    """The caches of what pages poll, over the service's session factories."""
+class LiveTokens:
+    """Every live token's holder by its hash, in memory. A token's check is on every request's path and
+    first on an e-stop's: here it is a dict lookup, where a read of the store on the event loop took
+    p50 3 ms, p99 21 ms during a run on this machine (the same read alone: 0.3 ms).
 
-    def __init__(self, *factories: sessionmaker) -> None:
-        self.commits = CommitCount(*factories)
-        self.tokens: CommitCache = CommitCache(self.commits, size=1024, max_age_s=TOKEN_RECHECK_S)
+    A thread reads the table again every TOKEN_REREAD_S; `reread()` after the API added or revoked one. A
+    token not in the table (added by `rig serve token add` since, or unknown) is looked up in the store.
+    A table older than TOKEN_RECHECK_S (its thread stuck behind the database) is not used."""
+
+    def __init__(self, sessions: sessionmaker, clock: Callable[[], float] = time.monotonic) -> None:
+        self.sessions, self.clock = sessions, clock
+        self._snapshot: tuple[float, dict[str, auth.Holder]] = (-math.inf, {})   # one attribute: swapped whole
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def reread(self) -> None:
+        at = self.clock()
+        with self.sessions() as session:
+            table = auth.live_tokens(session)
+        with self._lock:       # a read begun before another's (the thread's, beside the API's) never replaces it
+            if at >= self._snapshot[0]:
+                self._snapshot = (at, table)
+
+    def holder(self, token_hash: str, read: Callable[[], auth.Holder | None]) -> auth.Holder | None:
+        """Who holds the token with this hash: from the table while it is fresh, else read()."""
+        read_at, table = self._snapshot
+        if self.clock() - read_at <= TOKEN_RECHECK_S and token_hash in table:
+            return table[token_hash]
+        return read()
+
+    def start(self, every_s: float = TOKEN_REREAD_S) -> None:
+        self.reread()
+
+        def keep_reading() -> None:
+            while not self._stopping.wait(every_s):
+                try:
+                    self.reread()
+                except Exception:  # noqa: BLE001 - the table ages out; checks read the store meanwhile
+                    log.exception("the table of live tokens could not be read again")
+
+        self._thread = threading.Thread(target=keep_reading, name="live-tokens", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stopping.set()
+        if self._thread is not None:
+            self._thread.join(5)
+
+
+class PolledReads:
+    """The caches of what pages poll, over the service's session factories; `sessions` also reads the
+    table of live tokens."""
+
+    def __init__(self, sessions: sessionmaker, *more: sessionmaker) -> None:
+        self.commits = CommitCount(sessions, *more)
+        self.tokens = LiveTokens(sessions)
         self.rig: CommitCache = CommitCache(self.commits, size=1)
         self.job_pages: CommitCache[bytes] = CommitCache(self.commits, size=256)

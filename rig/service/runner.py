@@ -25,6 +25,7 @@ class ChildJob:
     live_fd: int
     control_fd: int
     realtime: bool = False             # runs SCHED_FIFO processes (a rig job, or real-time cases on the emulator)
+    owner: str | None = None           # who submitted it: who may cancel it besides an operator
     started: float = field(default_factory=time.monotonic)
     safe: threading.Event = field(default_factory=threading.Event)
     result: dict[str, Any] | None = None

@@ -512,6 +512,7 @@ class Scheduler:
         child = start_child(job.id, job.kind, job.moves_rig, job_dir, self.settings.workdir,
                             set(self.settings.child_cpus) if self.settings.child_cpus else None)
         child.realtime = job.moves_rig or bool(job.request.get("_realtime"))
+        child.owner = job.owner
         job.state, job.started_at, job.child_pid = "running", utcnow(), child.pid
         session.commit()
         self._register(child)

@@ -12,12 +12,13 @@ import pytest
 
 from rig.service import auth
 from rig.service.app import _StopFirst
+from rig.service.reads import LiveTokens
 from rig.service.store import Job, open_store
 
 
 class RecordedScheduler:
     def __init__(self) -> None:
-        self.child = SimpleNamespace(job_id=7)
+        self.child = SimpleNamespace(job_id=7, owner="sam")
         self.stops: list[tuple[str, object]] = []
 
     def estop_all(self, reason: str) -> list:
@@ -44,8 +45,9 @@ def store(tmp_path: Path):
     return sessions, tokens
 
 
-def call(sessions, scheduler, path: str, token: str | None, method: str = "POST") -> list:
-    """The stops the scheduler had been asked for when the app behind the middleware was reached."""
+def call(sessions, scheduler, path: str, token: str | None, method: str = "POST", table: bool = False) -> list:
+    """The stops the scheduler had been asked for when the app behind the middleware was reached (table:
+    the live tokens read into memory first, as a running service has them; else each check reads the store)."""
     seen: list = []
 
     async def inner(scope, receive, send) -> None:
@@ -53,7 +55,10 @@ def call(sessions, scheduler, path: str, token: str | None, method: str = "POST"
 
     headers = [(b"authorization", f"Bearer {token}".encode())] if token else []
     scope = {"type": "http", "method": method, "path": path, "headers": headers}
-    asyncio.run(_StopFirst(inner, sessions, scheduler)(scope, None, None))
+    tokens = LiveTokens(sessions)
+    if table:
+        tokens.reread()
+    asyncio.run(_StopFirst(inner, sessions, SimpleNamespace(tokens=tokens), scheduler)(scope, None, None))
     return seen
 
 
@@ -65,15 +70,43 @@ def call(sessions, scheduler, path: str, token: str | None, method: str = "POST"
     ("/api/jobs/8/cancel", "olga", []),                                   # not running: the route decides
     ("/api/jobs/7/confirm", "olga", []),                                  # not a stop
 ])
-def test_the_signal_goes_before_the_app_only_for_who_may_stop(store, path, who, stopped) -> None:
+@pytest.mark.parametrize("table", [True, False], ids=["tokens-in-memory", "tokens-read"])
+def test_the_signal_goes_before_the_app_only_for_who_may_stop(store, path, who, stopped, table) -> None:
     sessions, tokens = store
-    assert call(sessions, RecordedScheduler(), path, tokens[who]) == stopped
+    assert call(sessions, RecordedScheduler(), path, tokens[who], table=table) == stopped
 
 
+@pytest.mark.parametrize("table", [True, False], ids=["tokens-in-memory", "tokens-read"])
 @pytest.mark.parametrize("token", [None, "rig_not-a-token"])
-def test_no_token_or_a_wrong_one_stops_nothing_here(store, token) -> None:
+def test_no_token_or_a_wrong_one_stops_nothing_here(store, token, table) -> None:
     sessions, _ = store
-    assert call(sessions, RecordedScheduler(), "/api/rig/estop", token) == []
+    assert call(sessions, RecordedScheduler(), "/api/rig/estop", token, table=table) == []
+
+
+def test_a_token_revoked_since_the_table_was_read_still_e_stops_until_it_is_read_again(store) -> None:
+    """Within TOKEN_RECHECK_S a revoked token is taken from the table (for a stop, the safe side); the
+    next read of the table refuses it."""
+    sessions, tokens = store
+    live = LiveTokens(sessions)
+    live.reread()
+    with sessions() as session:
+        auth.revoke_token(session, "vic")
+    scheduler = RecordedScheduler()
+
+    def estop() -> list:
+        scope = {"type": "http", "method": "POST", "path": "/api/rig/estop",
+                 "headers": [(b"authorization", f"Bearer {tokens['vic']}".encode())]}
+
+        async def inner(scope, receive, send) -> None:
+            pass
+
+        asyncio.run(_StopFirst(inner, sessions, SimpleNamespace(tokens=live), scheduler)(scope, None, None))
+        return list(scheduler.stops)
+
+    assert estop() == [("estop", "e-stop by vic")]
+    scheduler.stops.clear()
+    live.reread()
+    assert estop() == []
 
 
 def test_a_get_of_a_stop_path_is_not_a_stop(store) -> None:
