@@ -22,6 +22,7 @@ import itertools
 import tempfile
 import threading
 import time
+import urllib.parse
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -109,17 +110,61 @@ def estop_latency(tries: int) -> None:
     figures.print(f"{len(figures.to_frame)} tries measured")
 
 
-async def _hammer(url: str, token: str, clients: int, seconds: float,
-                  rate_hz: float | None = None) -> dict[str, tuple[list[float], int]]:
+class _LeanConnection:
+    """GETs on one keep-alive HTTP/1.1 connection in a few lines of asyncio. Measured here, sequential GETs
+    of /api/rig: httpx's AsyncClient spends 1.05 ms of CPU per request, these 0.12-0.14 ms; the service
+    answers in about 0.3 ms. On the service's own two CPUs httpx's clients measure themselves as much as
+    it. Any answer without a Content-Length, or a broken connection, counts as an error (and reconnects)."""
+
+    def __init__(self, url: str, token: str) -> None:
+        parts = urllib.parse.urlsplit(url)
+        self.host, self.port = parts.hostname or "127.0.0.1", parts.port or 80
+        self.token = token
+        self.streams: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+
+    async def get(self, path: str) -> int:
+        try:
+            if self.streams is None:
+                self.streams = await asyncio.open_connection(self.host, self.port)
+            reader, writer = self.streams
+            writer.write(f"GET {path} HTTP/1.1\r\nHost: {self.host}\r\nAuthorization: Bearer {self.token}\r\n\r\n"
+                         .encode())
+            head = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), 30)
+            lines = head.decode("latin-1").split("\r\n")
+            fields = dict(line.lower().split(": ", 1) for line in lines[1:] if ": " in line)
+            await reader.readexactly(int(fields["content-length"]))
+            return int(lines[0].split(" ", 2)[1])
+        except (OSError, asyncio.IncompleteReadError, asyncio.LimitOverrunError,
+                KeyError, ValueError):
+            await self.close()
+            return 0
+
+    async def close(self) -> None:
+        if self.streams is not None:
+            self.streams[1].close()
+            self.streams = None
+
+
+async def _hammer(url: str, token: str, clients: int, seconds: float, rate_hz: float | None = None,
+                  lean: bool = False) -> dict[str, tuple[list[float], int]]:
     """Each client GETs its path in a loop: as fast as it can (rate_hz None: the service's throughput sets the
-    latency), or rate_hz times a second on its own schedule (a slot missed is skipped, never made up)."""
+    latency), or rate_hz times a second on its own schedule (a slot missed is skipped, never made up).
+    lean: each client on its own _LeanConnection instead of one shared httpx client."""
     results: dict[str, tuple[list[float], int]] = {"/api/rig": ([], 0), "/api/jobs": ([], 0)}
     deadline = time.monotonic() + seconds
     limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
     async with httpx.AsyncClient(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=30,
-                                 limits=limits) as client:
+                                 limits=limits) as shared:
+        async def httpx_get(path: str) -> int:
+            try:
+                return (await shared.get(path)).status_code
+            except httpx.HTTPError:
+                return 0
+
         async def one(index: int) -> None:
             path = "/api/rig" if index % 2 == 0 else "/api/jobs"
+            own = _LeanConnection(url, token) if lean else None
+            get = own.get if own is not None else httpx_get
             times, errors = results[path]
             period = 1.0 / rate_hz if rate_hz else 0.0
             next_at = time.monotonic() + period * index / clients     # spread over the period
@@ -128,14 +173,12 @@ async def _hammer(url: str, token: str, clients: int, seconds: float,
                     await asyncio.sleep(max(0.0, next_at - time.monotonic()))
                     next_at += period * max(1, int((time.monotonic() - next_at) / period) + 1)
                 started = time.perf_counter()
-                try:
-                    answer = await client.get(path)
-                    ok = answer.status_code == 200
-                except httpx.HTTPError:
-                    ok = False
+                ok = await get(path) == 200
                 times.append(time.perf_counter() - started)
                 if not ok:
                     results[path] = (times, results[path][1] + 1)
+            if own is not None:
+                await own.close()
 
         await asyncio.gather(*(one(i) for i in range(clients)))
     return results
@@ -146,14 +189,14 @@ def _hammer_in_process(args: tuple) -> dict[str, tuple[list[float], int]]:
 
 
 def _hammer_from(processes: int, url: str, token: str, clients: int, seconds: float,
-                 rate_hz: float | None) -> dict[str, tuple[list[float], int]]:
+                 rate_hz: float | None, lean: bool) -> dict[str, tuple[list[float], int]]:
     """The clients spread over processes: one asyncio process of 50 httpx connections is itself CPU-bound
     (measured: 100 % of a CPU while the service used 40 %), and would measure itself."""
     import multiprocessing
 
     share = [clients // processes + (i < clients % processes) for i in range(processes)]
     with multiprocessing.get_context("spawn").Pool(processes) as pool:
-        parts = pool.map(_hammer_in_process, [(url, token, n, seconds, rate_hz) for n in share if n])
+        parts = pool.map(_hammer_in_process, [(url, token, n, seconds, rate_hz, lean) for n in share if n])
     merged: dict[str, tuple[list[float], int]] = {}
     for part in parts:
         for path, (times, errors) in part.items():
@@ -200,19 +243,22 @@ def api_under_load(clients: int, seconds: float, processes: int = 5) -> None:
             # until the next commit (rig.service.reads): the last mode commits 20 times a second beside it
             # (a lease renewed), each commit making the next poll of each kind read the database again.
             for rate, commits_hz in ((1.0, 0.0), (5.0, 0.0), (None, 0.0), (5.0, 20.0)):
-                with _committing(service, commits_hz):
-                    modes[(rate, commits_hz)] = _hammer_from(processes, service.url, service.tokens["viewer"],
-                                                             clients, seconds, rate)
+                for lean in (False, True):    # both clients in each mode, one after the other
+                    with _committing(service, commits_hz):
+                        modes[(rate, commits_hz, lean)] = _hammer_from(
+                            processes, service.url, service.tokens["viewer"], clients, seconds, rate, lean)
         finally:
             service.stop()
     print(f"\n2. API under load: {clients} concurrent clients for {seconds:g} s each way on loopback "
-          f"(rig serve --no-rig; the clients in {processes} asyncio processes on the same CPUs)")
-    print(f"{'clients poll':<28}{'path':<12}{'requests':>10}{'req/s':>8}{'p50 ms':>9}{'p99 ms':>9}{'errors':>8}")
-    for (rate, commits_hz), results in modes.items():
+          f"(rig serve --no-rig; the clients in {processes} asyncio processes on the same CPUs; httpx clients, "
+          "then lean ones: one keep-alive connection each, a few lines of asyncio)")
+    print(f"{'clients poll':<28}{'client':<8}{'path':<12}{'requests':>10}{'req/s':>8}{'p50 ms':>9}{'p99 ms':>9}"
+          f"{'errors':>8}")
+    for (rate, commits_hz, lean), results in modes.items():
         label = (f"at {rate:g} Hz each" if rate else "flat out") + (f", {commits_hz:g} commits/s" if commits_hz else "")
         for path, (times, errors) in results.items():
-            print(f"{label:<28}{path:<12}{len(times):>10}{len(times) / seconds:>8.0f}{ms(pct(times, 50))} "
-                  f"{ms(pct(times, 99))}{errors:>8}")
+            print(f"{label:<28}{'lean' if lean else 'httpx':<8}{path:<12}{len(times):>10}{len(times) / seconds:>8.0f}"
+                  f"{ms(pct(times, 50))} {ms(pct(times, 99))}{errors:>8}")
     print("goal p99 <= 50 ms, no errors (flat out, the latency is clients / throughput by construction)")
 
 
