@@ -152,9 +152,9 @@ def _authenticate(sessions: sessionmaker, reads: PolledReads, request: Request) 
 
 
 def _caller_dependency(loop_sessions: sessionmaker, reads: PolledReads):
-    """The token checked on the event loop, against the table of live tokens in memory
-    (rig.service.reads.LiveTokens); one not in it is read on the loop's own connection (no other thread
-    uses it), not through a hop to the thread pool before the handler's own."""
+    """The token checked on the event loop, against the tokens checked before (rig.service.reads.
+    CheckedTokens); one not among them is read on the loop's own connection (no other thread uses it), not
+    through a hop to the thread pool before the handler's own."""
     async def caller(request: Request) -> Caller:
         return _authenticate(loop_sessions, reads, request)
 

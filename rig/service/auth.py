@@ -85,7 +85,6 @@ def token_for(session: Session, presented: str) -> Holder | None:
 
 
 def live_tokens(session: Session) -> dict[str, Holder]:
-    """Every token not revoked, by its hash: the table the service checks requests against
-    (rig.service.reads.LiveTokens)."""
+    """Every token not revoked, by its hash (rig.service.reads.CheckedTokens drops the others)."""
     rows = session.execute(select(Token.token_hash, Token.name, Token.role).where(Token.revoked_at.is_(None)))
     return {row.token_hash: Holder(row.name, row.role) for row in rows}

@@ -6,9 +6,10 @@ part was ~20 %). This service is the only writer of its jobs and its rig's state
 sessions' commits says when an answer may have changed: an answer read at count n is current while
 the count is still n. A commit during the read moves the count, so that answer is never reused.
 
-Tokens are the exception: `rig serve token add|revoke` write from another process. The live tokens are
-held as a table (LiveTokens), read again every TOKEN_REREAD_S and at once after the API changed one; a
-table older than TOKEN_RECHECK_S is not trusted (a revoked token works that much longer at most).
+Tokens are the exception: `rig serve token revoke` writes from another process. The tokens checked and
+found live are kept (CheckedTokens), and the ones revoked since dropped every TOKEN_REREAD_S and at once
+after the API revoked one; a table older than TOKEN_RECHECK_S is not used (a token revoked elsewhere
+after it was used works that much longer at most; one never used is refused at once).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from rig.service import auth
 
 T = TypeVar("T")
 TOKEN_RECHECK_S = 2.0    # the longest a token revoked by another process is still taken
-TOKEN_REREAD_S = 0.5     # how often the table of live tokens is read again
+TOKEN_REREAD_S = 0.5     # how often the checked tokens are read again
 log = logging.getLogger(__name__)
 
 
@@ -107,17 +108,21 @@ class CommitCache(Generic[T]):
         return self.max_age_s is not None and self.clock() - at > self.max_age_s
 
 
-class LiveTokens:
-    """Every live token's holder by its hash, in memory. A token's check is on every request's path and
-    first on an e-stop's: here it is a dict lookup, where a read of the store on the event loop took
-    p50 3 ms, p99 21 ms during a run on this machine (the same read alone: 0.3 ms).
+class CheckedTokens:
+    """The tokens this service has checked and found live, by hash, in memory. A token's check is on every
+    request's path and first on an e-stop's: for a token in the table it is a dict lookup, where a read of
+    the store on the event loop took p50 3 ms, p99 21 ms during a run on this machine (the same read
+    alone: 0.3 ms).
 
-    A thread reads the table again every TOKEN_REREAD_S; `reread()` after the API added or revoked one. A
-    token not in the table (added by `rig serve token add` since, or unknown) is looked up in the store.
-    A table older than TOKEN_RECHECK_S (its thread stuck behind the database) is not used."""
+    A token not in the table is read from the store (and kept when live), so one revoked before it was
+    ever used is refused at once. A thread reads the live tokens again every TOKEN_REREAD_S and drops the
+    ones revoked since (`rig serve token revoke` writes from another process); the API calls `reread()`
+    after it revokes one. A table older than TOKEN_RECHECK_S (its thread stuck behind the database) is not
+    used: every check reads the store until it is fresh."""
 
-    def __init__(self, sessions: sessionmaker, clock: Callable[[], float] = time.monotonic) -> None:
-        self.sessions, self.clock = sessions, clock
+    def __init__(self, sessions: sessionmaker, clock: Callable[[], float] = time.monotonic,
+                 size: int = 1024) -> None:
+        self.sessions, self.clock, self.size = sessions, clock, size
         self._snapshot: tuple[float, dict[str, auth.Holder]] = (-math.inf, {})   # one attribute: swapped whole
         self._lock = threading.Lock()
         self._stopping = threading.Event()
@@ -126,17 +131,23 @@ class LiveTokens:
     def reread(self) -> None:
         at = self.clock()
         with self.sessions() as session:
-            table = auth.live_tokens(session)
-        with self._lock:       # a read begun before another's (the thread's, beside the API's) never replaces it
-            if at >= self._snapshot[0]:
-                self._snapshot = (at, table)
+            live = auth.live_tokens(session)
+        with self._lock:
+            _, table = self._snapshot
+            self._snapshot = (at, {h: live[h] for h in table if h in live})
 
     def holder(self, token_hash: str, read: Callable[[], auth.Holder | None]) -> auth.Holder | None:
-        """Who holds the token with this hash: from the table while it is fresh, else read()."""
+        """Who holds the token with this hash: from the table while it is fresh, else read() (kept if live)."""
         read_at, table = self._snapshot
         if self.clock() - read_at <= TOKEN_RECHECK_S and token_hash in table:
             return table[token_hash]
-        return read()
+        found = read()
+        if found is not None:
+            with self._lock:
+                at, table = self._snapshot
+                if len(table) < self.size:
+                    self._snapshot = (at, {**table, token_hash: found})
+        return found
 
     def start(self, every_s: float = TOKEN_REREAD_S) -> None:
         self.reread()
@@ -146,9 +157,9 @@ class LiveTokens:
                 try:
                     self.reread()
                 except Exception:  # noqa: BLE001 - the table ages out; checks read the store meanwhile
-                    log.exception("the table of live tokens could not be read again")
+                    log.exception("the checked tokens could not be read again")
 
-        self._thread = threading.Thread(target=keep_reading, name="live-tokens", daemon=True)
+        self._thread = threading.Thread(target=keep_reading, name="checked-tokens", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
@@ -159,10 +170,10 @@ class LiveTokens:
 
 class PolledReads:
     """The caches of what pages poll, over the service's session factories; `sessions` also reads the
-    table of live tokens."""
+    checked tokens again."""
 
     def __init__(self, sessions: sessionmaker, *more: sessionmaker) -> None:
         self.commits = CommitCount(sessions, *more)
-        self.tokens = LiveTokens(sessions)
+        self.tokens = CheckedTokens(sessions)
         self.rig: CommitCache = CommitCache(self.commits, size=1)
         self.job_pages: CommitCache[bytes] = CommitCache(self.commits, size=256)

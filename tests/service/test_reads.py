@@ -1,5 +1,5 @@
 """rig.service.reads: a polled answer is reused only while no commit came, never one read across a commit;
-the table of live tokens is believed only while it is fresh."""
+a checked token is believed only while the table of them is fresh."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from rig.service import auth
-from rig.service.reads import TOKEN_RECHECK_S, CommitCache, CommitCount, LiveTokens
+from rig.service.reads import TOKEN_RECHECK_S, CheckedTokens, CommitCache, CommitCount
 from rig.service.store import Job, open_store
 
 
@@ -107,39 +107,51 @@ def _checker(sessions, token: str):
     return read, reads
 
 
-def test_a_token_in_a_fresh_table_is_not_read_and_one_added_since_is(sessions) -> None:
+def test_a_checked_token_is_not_read_again_while_the_table_is_fresh(sessions) -> None:
     with sessions() as session:
-        old = auth.add_token(session, "old", "viewer")
-    live = LiveTokens(sessions)
-    live.reread()
-    with sessions() as session:
-        new = auth.add_token(session, "new", "operator")    # as `rig serve token add` does, from another process
-    read_old, reads_old = _checker(sessions, old)
-    read_new, reads_new = _checker(sessions, new)
-    assert live.holder(auth.hash_token(old), read_old) == auth.Holder("old", "viewer") and reads_old == []
-    assert live.holder(auth.hash_token(new), read_new) == auth.Holder("new", "operator") and len(reads_new) == 1
+        token = auth.add_token(session, "op", "operator")
+    checked = CheckedTokens(sessions)
+    checked.reread()
+    read, reads = _checker(sessions, token)
+    assert checked.holder(auth.hash_token(token), read) == auth.Holder("op", "operator") and len(reads) == 1
+    assert checked.holder(auth.hash_token(token), read) == auth.Holder("op", "operator") and len(reads) == 1
     unknown, reads_unknown = _checker(sessions, "rig_nobody")
-    assert live.holder(auth.hash_token("rig_nobody"), unknown) is None and len(reads_unknown) == 1
+    for _ in range(2):
+        assert checked.holder(auth.hash_token("rig_nobody"), unknown) is None
+    assert len(reads_unknown) == 2          # an unknown token is never kept
 
 
-def test_a_token_revoked_elsewhere_is_refused_once_the_table_is_read_again_or_too_old(sessions) -> None:
+def test_a_token_revoked_elsewhere_before_its_first_use_is_refused_at_once(sessions) -> None:
+    """As `rig serve token add` then `revoke` from another process, with the table read in between."""
+    with sessions() as session:
+        token = auth.add_token(session, "temp", "operator")
+    checked = CheckedTokens(sessions)
+    checked.reread()                       # the thread's read, after the add
+    with sessions() as session:
+        auth.revoke_token(session, "temp")
+    read, _ = _checker(sessions, token)
+    assert checked.holder(auth.hash_token(token), read) is None
+
+
+def test_a_token_revoked_elsewhere_after_use_is_refused_once_the_table_is_read_again_or_too_old(sessions) -> None:
     with sessions() as session:
         token = auth.add_token(session, "gone", "operator")
     clock = _Clock()
-    live = LiveTokens(sessions, clock=clock)
-    live.reread()
+    checked = CheckedTokens(sessions, clock=clock)
+    checked.reread()
+    read, _ = _checker(sessions, token)
+    assert checked.holder(auth.hash_token(token), read) is not None       # checked: kept
     with sessions() as session:
         auth.revoke_token(session, "gone")
-    read, _ = _checker(sessions, token)
-    assert live.holder(auth.hash_token(token), read) is not None           # the table is fresh: still taken
-    clock.now += TOKEN_RECHECK_S + 0.01                                     # no reread came (its thread stuck)
-    assert live.holder(auth.hash_token(token), read) is None                # the store says revoked
+    assert checked.holder(auth.hash_token(token), read) is not None       # the table is fresh: still taken
+    clock.now += TOKEN_RECHECK_S + 0.01                                   # no reread came (its thread stuck)
+    assert checked.holder(auth.hash_token(token), read) is None           # the store says revoked
     clock.now -= TOKEN_RECHECK_S + 0.01
-    live.reread()
-    assert live.holder(auth.hash_token(token), read) is None
+    checked.reread()
+    assert checked.holder(auth.hash_token(token), read) is None
 
 
-def test_the_tables_thread_reads_it_again_and_outlives_a_failed_read(sessions, caplog) -> None:
+def test_the_tables_thread_drops_a_revoked_token_and_outlives_a_failed_read(sessions, caplog) -> None:
     with sessions() as session:
         token = auth.add_token(session, "soon-gone", "viewer")
     calls = {"n": 0}
@@ -150,39 +162,27 @@ def test_the_tables_thread_reads_it_again_and_outlives_a_failed_read(sessions, c
             raise OSError("database locked")
         return sessions()
 
-    live = LiveTokens(flaky)
-    live.start(every_s=0.02)
+    checked = CheckedTokens(flaky)
+    checked.start(every_s=0.02)
     try:
+        assert token_in_table(checked, token, sessions)
         with sessions() as session:
             auth.revoke_token(session, "soon-gone")
         deadline = time.monotonic() + 10
-        while token_in_table(live, token) and time.monotonic() < deadline:
+        while token_in_table(checked, token) and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert not token_in_table(live, token)
+        assert not token_in_table(checked, token)
         assert calls["n"] >= 3 and "could not be read again" in caplog.text
     finally:
-        live.stop()
+        checked.stop()
 
 
-def token_in_table(live: LiveTokens, token: str) -> bool:
-    return live.holder(auth.hash_token(token), lambda: None) is not None
+def token_in_table(checked: CheckedTokens, token: str, sessions=None) -> bool:
+    """Whether the table answers for the token (with sessions: read it from the store first if not)."""
+    def read() -> auth.Holder | None:
+        if sessions is None:
+            return None
+        with sessions() as session:
+            return auth.token_for(session, token)
 
-
-def test_a_read_begun_before_a_later_one_does_not_bring_a_revoked_token_back(sessions, monkeypatch) -> None:
-    """The table's thread begins a read, the API revokes a token and reads the table again, then the
-    thread's older read ends: the API's table stays."""
-    with sessions() as session:
-        token = auth.add_token(session, "gone", "operator")
-        before = auth.live_tokens(session)          # what the thread's read, begun at 100.0, brings
-    clock = _Clock()
-    live = LiveTokens(sessions, clock=clock)
-    with sessions() as session:
-        auth.revoke_token(session, "gone")
-    clock.now = 100.1
-    live.reread()                                    # the API's, after its commit
-    assert not token_in_table(live, token)
-    clock.now = 100.0
-    monkeypatch.setattr("rig.service.reads.auth.live_tokens", lambda _session: before)
-    live.reread()                                    # the thread's, stamped when it began
-    clock.now = 100.2
-    assert not token_in_table(live, token)
+    return checked.holder(auth.hash_token(token), read) is not None

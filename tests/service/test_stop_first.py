@@ -12,7 +12,7 @@ import pytest
 
 from rig.service import auth
 from rig.service.app import _StopFirst
-from rig.service.reads import LiveTokens
+from rig.service.reads import CheckedTokens
 from rig.service.store import Job, open_store
 
 
@@ -45,9 +45,14 @@ def store(tmp_path: Path):
     return sessions, tokens
 
 
+def _holder(sessions, token: str | None) -> auth.Holder | None:
+    with sessions() as session:
+        return auth.token_for(session, token or "")
+
+
 def call(sessions, scheduler, path: str, token: str | None, method: str = "POST", table: bool = False) -> list:
     """The stops the scheduler had been asked for when the app behind the middleware was reached (table:
-    the live tokens read into memory first, as a running service has them; else each check reads the store)."""
+    the token checked once before, as a running service has it after a page polled; else the store is read)."""
     seen: list = []
 
     async def inner(scope, receive, send) -> None:
@@ -55,9 +60,10 @@ def call(sessions, scheduler, path: str, token: str | None, method: str = "POST"
 
     headers = [(b"authorization", f"Bearer {token}".encode())] if token else []
     scope = {"type": "http", "method": method, "path": path, "headers": headers}
-    tokens = LiveTokens(sessions)
-    if table:
+    tokens = CheckedTokens(sessions)
+    if table:      # the token checked once already (a page polled with it), as a running service has it
         tokens.reread()
+        tokens.holder(auth.hash_token(token or ""), lambda: _holder(sessions, token))
     asyncio.run(_StopFirst(inner, sessions, SimpleNamespace(tokens=tokens), scheduler)(scope, None, None))
     return seen
 
@@ -87,8 +93,9 @@ def test_a_token_revoked_since_the_table_was_read_still_e_stops_until_it_is_read
     """Within TOKEN_RECHECK_S a revoked token is taken from the table (for a stop, the safe side); the
     next read of the table refuses it."""
     sessions, tokens = store
-    live = LiveTokens(sessions)
+    live = CheckedTokens(sessions)
     live.reread()
+    live.holder(auth.hash_token(tokens["vic"]), lambda: _holder(sessions, tokens["vic"]))   # vic's page polled
     with sessions() as session:
         auth.revoke_token(session, "vic")
     scheduler = RecordedScheduler()
