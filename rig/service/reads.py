@@ -145,7 +145,8 @@ class CheckedTokens:
         if found is not None:
             with self._lock:
                 at, table = self._snapshot
-                if len(table) < self.size:
+                # kept only if no reread came meanwhile: one after a revocation (the API's) would be undone
+                if at == read_at and len(table) < self.size:
                     self._snapshot = (at, {**table, token_hash: found})
         return found
 

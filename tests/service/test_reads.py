@@ -186,3 +186,22 @@ def token_in_table(checked: CheckedTokens, token: str, sessions=None) -> bool:
             return auth.token_for(session, token)
 
     return checked.holder(auth.hash_token(token), read) is not None
+
+
+def test_a_check_that_read_the_store_before_a_revocation_does_not_keep_the_token(sessions) -> None:
+    """A request's check reads the token live; meanwhile the API revokes it and reads the table again; the
+    check's answer stands for its own request only, not for the ones after the revocation."""
+    with sessions() as session:
+        token = auth.add_token(session, "gone", "operator")
+    checked = CheckedTokens(sessions)
+    checked.reread()
+
+    def read_then_revoked() -> auth.Holder | None:
+        with sessions() as session:
+            found = auth.token_for(session, token)
+            auth.revoke_token(session, "gone")     # the API's revocation, while this check was under way
+        checked.reread()                           # and the API's reread after it
+        return found
+
+    assert checked.holder(auth.hash_token(token), read_then_revoked) is not None
+    assert not token_in_table(checked, token, sessions)
