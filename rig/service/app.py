@@ -134,17 +134,22 @@ def _cancel_reason(name: str) -> str:
     return f"cancelled by {name}"
 
 
+def _holder(sessions: sessionmaker, reads: PolledReads, presented: str) -> auth.Holder | None:
+    """Who holds the presented token: the checked tokens in memory, else a read of the store."""
+    def read() -> auth.Holder | None:
+        with sessions() as session:
+            return auth.token_for(session, presented)
+
+    return reads.tokens.holder(auth.hash_token(presented), read)
+
+
 def _authenticate(sessions: sessionmaker, reads: PolledReads, request: Request) -> Caller:
     presented = _bearer(request.headers.get("authorization", ""))
     if presented is None:
         raise HTTPException(401, "a token is needed: Authorization: Bearer TOKEN",
                             headers={"WWW-Authenticate": "Bearer"})
 
-    def check() -> auth.Holder | None:
-        with sessions() as session:
-            return auth.token_for(session, presented)
-
-    row = reads.tokens.holder(auth.hash_token(presented), check)
+    row = _holder(sessions, reads, presented)
     if row is None:
         raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
     request.state.caller = Caller(row.name, row.role)
@@ -237,12 +242,7 @@ class _StopFirst:
         presented = _bearer(Headers(scope=scope).get("authorization", ""))
         if presented is None:
             return
-
-        def check() -> auth.Holder | None:
-            with self.sessions() as session:
-                return auth.token_for(session, presented)
-
-        holder = self.reads.tokens.holder(auth.hash_token(presented), check)
+        holder = _holder(self.sessions, self.reads, presented)
         if holder is None:
             return
         if job_id is None:
