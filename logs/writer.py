@@ -55,8 +55,11 @@ _STATUS_TEXT_AT = 8
 PIPE_SIZE = 1 << 20
 # Past this backlog the writer cannot keep up; the run should stop.
 MAX_BACKLOG_BYTES = 64 << 20
-CLOSE_TIMEOUT_S = 30.0
-OPEN_TIMEOUT_S = 30.0       # the writer process's start (Python, imports) on a loaded machine
+# Wall-time bounds for a writer that hangs, not for a slow one: both waits end at once when the writer
+# answers or dies. A starved machine is slow here (the writer's start took >30 s in a loaded UML guest
+# in CI, where it takes ~3 s when quiet), and a run refused for that is a verdict set by the machine.
+CLOSE_TIMEOUT_S = 120.0
+OPEN_TIMEOUT_S = 120.0      # the writer process's start (Python, imports)
 
 
 class LogOpenError(ValueError):
@@ -195,7 +198,7 @@ class LogWriter(_WriterBase):
         if self._status[0] == STATE_RUNNING:
             return
         message = (read_status_message(self._status) if self._status[0] == STATE_FAILED
-                   else f"log writer process did not start ({self._path})")
+                   else f"log writer process did not start within {OPEN_TIMEOUT_S:g} s ({self._path})")
         self._closed = True
         os.close(self._fd)
         if self._process.poll() is None:

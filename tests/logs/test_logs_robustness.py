@@ -218,3 +218,26 @@ def test_writer_process_gives_up_inherited_real_time_priority(tmp_path):
     policy, cpus = done.stdout.strip().split(" ", 1)
     assert int(policy) == os.SCHED_OTHER
     assert eval(cpus) == sorted(os.sched_getaffinity(0))   # every CPU this test may use, not the loop's one
+
+
+def test_a_writer_that_never_starts_is_one_line_and_is_ended(tmp_path, monkeypatch):
+    """A hung writer (here: a stand-in that only sleeps) refuses the log within OPEN_TIMEOUT_S, and is killed."""
+    import logs.writer
+
+    stand_in = tmp_path / "hung-python"
+    stand_in.write_text("#!/bin/sh\nexec sleep 60\n")
+    stand_in.chmod(0o755)
+    started: list[subprocess.Popen] = []
+    real_popen = subprocess.Popen
+
+    def recording_popen(*args, **kwargs):
+        started.append(real_popen(*args, **kwargs))
+        return started[-1]
+
+    monkeypatch.setattr(logs.writer, "OPEN_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(logs.writer.sys, "executable", str(stand_in))
+    monkeypatch.setattr(logs.writer.subprocess, "Popen", recording_popen)
+    with pytest.raises(logs.writer.LogOpenError) as refused:
+        LogWriter.open(tmp_path / "never.mcap", "a: 1\n", {}, "v", {})
+    assert str(refused.value) == f"cannot create log: log writer process did not start within 0.5 s ({tmp_path / 'never.mcap'})"
+    assert started and started[0].returncode is not None   # killed and reaped, not left sleeping

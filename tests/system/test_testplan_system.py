@@ -50,14 +50,18 @@ needs_netns = pytest.mark.skipif(unavailable_reason() is not None, reason=str(un
 @pytest.mark.netns
 @needs_netns
 def test_paper_plan_passes_against_the_emulator(tmp_path: Path) -> None:
-    """The rows with ratio criteria and their references, in parallel namespaces (the whole plan runs
-    over vcan0 in .ci/run; here a subset keeps the slow suite's time)."""
+    """The whole plan, two cases at a time in namespaces of their own (over vcan0 .ci/run runs one case per
+    control law: there the transport is what is tested, and each case costs the guest a minute)."""
+    plan = load_plan(PLANS / "paper.yaml")
+    sim_only = [scenario.name for scenario in plan.scenarios if "emulator" not in scenario.targets]
+    assert sim_only, "the plan's sim-only rows (measured acceleration) are what this test expects to be skipped"
     junit = tmp_path / "paper.xml"
     done = rig_test(str(PLANS / "paper.yaml"), "--target", "emulator", "--workers", "2", "--junit", str(junit),
-                    "--out", str(tmp_path / "runs"), "--only", "eq16", "--only", "eq16_fs45*")
+                    "--out", str(tmp_path / "runs"))
     assert done.returncode == 0, done.stdout + done.stderr
     xml, cases = junit_cases(junit)
-    assert xml.tests == 4 and xml.failures == 0 and xml.errors == 0 and xml.skipped == 1   # the sim-only row
+    assert (xml.tests, xml.failures, xml.errors) == (len(plan.scenarios), 0, 0), done.stdout
+    assert sorted(case.name for case in cases if case.is_skipped) == sorted(sim_only)
     for case in cases:
         if case.is_passed:
             assert logged(case).stat().st_size > 0
