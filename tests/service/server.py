@@ -28,9 +28,25 @@ def rig(*args: str, **kwargs) -> subprocess.CompletedProcess:
 
 
 def add_token(data: Path, name: str, role: str, db: str | None = None) -> str:
+    """Through the command a user types (`rig serve token add`)."""
     done = rig("serve", "token", "add", name, "--role", role, "--data", str(data), *(("--db", db) if db else ()))
     assert done.returncode == 0, done.stderr
     return done.stdout.strip()
+
+
+def add_tokens(data: Path, roles: Sequence[str], db: str | None = None) -> dict[str, str]:
+    """A token per role, named after it, in this process: the command's own calls (db_url, open_store,
+    auth.add_token) with the store opened once, where a `rig serve token add` each cost a second."""
+    from rig.service import auth
+    from rig.service.cli import db_url
+    from rig.service.store import open_store
+
+    engine, sessions = open_store(db_url(db, str(data)))
+    try:
+        with sessions() as session:
+            return {role: auth.add_token(session, role, role) for role in roles}
+    finally:
+        engine.dispose()
 
 
 @dataclass
@@ -102,7 +118,7 @@ def start_service(data: Path, config: Path, args: Sequence[str] = ("--no-rig",),
                   roles: Sequence[str] = ROLES, uds: Path | None = None, db: str | None = None) -> Service:
     """Tokens for each role (named after it), then the service, once it answers. popen: where to start it
     (a NetNs's popen: inside a namespace, reached through the Unix socket uds). db: its --db URL."""
-    tokens = {role: add_token(data, role, role, db) for role in roles}
+    tokens = add_tokens(data, roles, db)
     if db:
         args = (*args, "--db", db)
     port = str(free_port())
