@@ -56,8 +56,8 @@ PIPE_SIZE = 1 << 20
 # Past this backlog the writer cannot keep up; the run should stop.
 MAX_BACKLOG_BYTES = 64 << 20
 # Wall-time bounds for a writer that hangs, not for a slow one: both waits end at once when the writer
-# answers or dies. A starved machine is slow here (the writer's start took >30 s in a loaded UML guest
-# in CI, where it takes ~3 s when quiet), and a run refused for that is a verdict set by the machine.
+# answers or dies. A starved machine is slow here (the writer's start took >30 s in a loaded UML guest in
+# CI; its imports take 0.3 s on a quiet host), and a run refused for that is a verdict set by the machine.
 CLOSE_TIMEOUT_S = 120.0
 OPEN_TIMEOUT_S = 120.0      # the writer process's start (Python, imports)
 

@@ -49,19 +49,18 @@ class CommitCount:
 
 
 class CommitCache(Generic[T]):
-    """Answers by key, each valid while the commit count is what it was before the answer was read
-    (and, with max_age_s, no older than that); the least recently used go beyond `size`."""
+    """Answers by key, each valid while the commit count is what it was before the answer was read;
+    the least recently used go beyond `size`."""
 
-    def __init__(self, commits: CommitCount, size: int = 256, max_age_s: float | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        self.commits, self.size, self.max_age_s, self.clock = commits, size, max_age_s, clock
-        self._entries: OrderedDict[Hashable, tuple[int, float, T]] = OrderedDict()
+    def __init__(self, commits: CommitCount, size: int = 256) -> None:
+        self.commits, self.size = commits, size
+        self._entries: OrderedDict[Hashable, tuple[int, T]] = OrderedDict()
         self._lock = threading.Lock()
         self.hits = self.misses = 0
 
-    def stamp(self) -> tuple[int, float]:
-        """The commit count and time to keep with an answer about to be read."""
-        return self.commits.value, self.clock()
+    def stamp(self) -> int:
+        """The commit count to keep with an answer about to be read."""
+        return self.commits.value
 
     def get_or_read(self, key: Hashable, read: Callable[[], T]) -> T:
         """The cached answer for key, or read() and keep it (unless a commit came meanwhile: then the next
@@ -87,25 +86,22 @@ class CommitCache(Generic[T]):
     def get(self, key: Hashable) -> T | None:
         with self._lock:
             entry = self._entries.get(key)
-            if entry is not None and entry[0] == self.commits.value and not self._too_old(entry[1]):
+            if entry is not None and entry[0] == self.commits.value:
                 self._entries.move_to_end(key)
                 self.hits += 1
-                return entry[2]
+                return entry[1]
             self.misses += 1
             return None
 
-    def put(self, key: Hashable, value: T, stamp: tuple[int, float]) -> None:
-        """Keep value as read after `stamp` (the commit count and time taken before the read)."""
+    def put(self, key: Hashable, value: T, stamp: int) -> None:
+        """Keep value as read after `stamp` (the commit count taken before the read)."""
         if value is None:
-            return        # nothing to answer from (an unknown token): asked again next time
+            return        # nothing to answer from: asked again next time
         with self._lock:
-            self._entries[key] = (stamp[0], stamp[1], value)
+            self._entries[key] = (stamp, value)
             self._entries.move_to_end(key)
             while len(self._entries) > self.size:
                 self._entries.popitem(last=False)
-
-    def _too_old(self, at: float) -> bool:
-        return self.max_age_s is not None and self.clock() - at > self.max_age_s
 
 
 class CheckedTokens:

@@ -73,14 +73,10 @@ def test_commits_of_either_factory_count(tmp_path: Path) -> None:
     assert commits.value == 2
 
 
-def test_max_age_and_nothing_kept_for_none_and_the_size_bound(sessions) -> None:
-    now = [0.0]
-    cache: CommitCache[str] = CommitCache(CommitCount(sessions), size=2, max_age_s=2.0, clock=lambda: now[0])
+def test_nothing_kept_for_none_and_the_size_bound(sessions) -> None:
+    cache: CommitCache[str] = CommitCache(CommitCount(sessions), size=2)
     assert cache.get_or_read("a", lambda: "first") == "first"
-    now[0] = 1.9
     assert cache.get_or_read("a", lambda: "second") == "first"
-    now[0] = 2.1
-    assert cache.get_or_read("a", lambda: "third") == "third"          # older than max_age_s: asked again
     assert cache.get_or_read("unknown", lambda: None) is None
     assert cache.get_or_read("unknown", lambda: "now known") == "now known"   # a None was not kept
     cache.get_or_read("b", lambda: "b")
